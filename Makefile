@@ -1,0 +1,34 @@
+# Every target reuses the same set-up step, so each command works on its own on a fresh machine.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+ALGO ?= mindagger
+ARGS ?=
+
+.PHONY: setup test bench train show clean
+
+setup: $(STAMP)
+
+# CPU torch first (plain `torch` would pull a multi-GB CUDA build), then the project.
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	@set -e; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b; done
+
+train: $(STAMP)
+	$(PY) -m pipeline train --algo $(ALGO) $(ARGS)
+
+show: $(STAMP)
+	$(PY) -m envs.show $(LAYOUT)
+
+clean:
+	rm -rf $(VENV) build *.egg-info

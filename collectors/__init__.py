@@ -1,0 +1,1 @@
+"""mindagger `collectors` package."""

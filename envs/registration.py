@@ -1,0 +1,18 @@
+"""Gymnasium registration of the mindagger worlds (loaded through the `gymnasium.envs` entry point)."""
+
+from __future__ import annotations
+
+import gymnasium
+
+ENV_IDS = ("mindagger/Course-v0", "mindagger/LabMaze-v0")
+
+
+def register_envs() -> None:
+    """Register `mindagger/Course-v0` and `mindagger/LabMaze-v0` (idempotent)."""
+    registry = gymnasium.envs.registration.registry
+    if "mindagger/Course-v0" not in registry:
+        gymnasium.register("mindagger/Course-v0", entry_point="envs.gym_env:NavEnv",
+                           kwargs={"family": "course"})
+    if "mindagger/LabMaze-v0" not in registry:
+        gymnasium.register("mindagger/LabMaze-v0", entry_point="envs.gym_env:NavEnv",
+                           kwargs={"family": "labmaze"})

@@ -1,0 +1,1 @@
+"""mindagger `losses` package."""

@@ -1,0 +1,1 @@
+"""mindagger `pipeline` package."""
