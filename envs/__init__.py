@@ -1,1 +1,27 @@
-"""mindagger `envs` package."""
+"""mindagger worlds: dm_control-built mazes rendered off-screen, with the training policy pi_t.
+
+Importing this package chooses the off-screen GL backend (see :mod:`envs.gl`) before dm_control's
+rendering module is imported; nothing else happens at import.
+"""
+
+from envs import gl as _gl
+
+_gl.select_backend()
+
+__all__ = ["make_env", "NavConfig", "parse_layout", "load_suite"]
+
+
+def __getattr__(name):  # lazy: keep `import envs` light (torch/torchrl load on first use)
+    if name == "make_env":
+        from envs.torchrl_env import make_env
+        return make_env
+    if name == "NavConfig":
+        from envs.core import NavConfig
+        return NavConfig
+    if name == "parse_layout":
+        from envs.layout import parse_layout
+        return parse_layout
+    if name == "load_suite":
+        from envs.suites import load_suite
+        return load_suite
+    raise AttributeError(f"module 'envs' has no attribute {name!r}")

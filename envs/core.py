@@ -1,0 +1,212 @@
+"""The navigation task shared by the Gymnasium and TorchRL interfaces.
+
+:class:`NavConfig` holds every option (documented per field); :class:`NavTask` runs episodes:
+layout and texture choice, spawn, rewards, termination, observations and expert labels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from envs.experts import CellPolicy, Fields, cell_centre, cell_of, compute_fields, geodesic_distance
+from envs.layout import GOAL, HAZARDS, Layout, MOVES, parse_layout
+from envs.maze import Maze
+from envs.suites import load_suite
+from envs.world import CELL, Capacity, Motion
+
+FAMILIES = {"course": "course-train", "labmaze": "labmaze-static"}
+
+
+@dataclass
+class NavConfig:
+    """Options of a navigation world (all keyword arguments of the env constructors)."""
+
+    family: str = "course"
+    """'course' (seed 000's rooms in a row) or 'labmaze' (DMLab-like rooms and corridors)."""
+    suite: str | None = None
+    """Suite name ('course-train', 'course-test', 'labmaze-static') or a suite file path;
+    None takes the family's default ('course-train' / 'labmaze-static')."""
+    layouts: tuple = ()
+    """Explicit layouts (``Layout`` objects or layout text); when given, ``suite`` is ignored."""
+    layout: int | None = None
+    """Index of a fixed layout in the suite; None draws a random one every episode."""
+    image_size: tuple[int, int] = (120, 160)
+    """(height, width) of the rendered egocentric view."""
+    crop_bottom: bool = False
+    """Keep only the bottom half of the view (below the horizon), as seed 000 does (60x160)."""
+    depth: bool = True
+    """Also return metric depth from the same render pass."""
+    textures: str = "static"
+    """'static' (fixed wall/floor textures) or 'random' (re-drawn every episode from pools of
+    at least 30 wall and 30 floor textures: seed 000's random block types)."""
+    expert: str = "demo"
+    """Which expert fills ``expert_action``: 'demo' (pi_t, follows the layout's single
+    demonstration) or 'geodesic' (shortest path to the goal). Both are always observed too."""
+    speed_action: bool = False
+    """Accept a speed in [0, 1] with each action (seed 000 drives at the softmax probability)."""
+    time_limit: float = 30.0
+    """Episode length in simulated seconds (seed 000: 30 s); then the episode is truncated."""
+    random_spawn: bool | None = None
+    """Spawn on a random safe cell with a random heading; None: False for courses (the spawn
+    cell, facing along the demonstration), True for labmaze (like DMLab's nav_maze_static)."""
+    goal_reward: float = 10.0
+    """Reward for reaching the goal cell (ends the episode with success)."""
+    death_reward: float = -10.0
+    """Reward for entering lava or water (ends the episode with the death flag)."""
+    apple_reward: float = 1.0
+    """Reward per apple eaten (each apple once per episode)."""
+    progress_reward: float = 0.0
+    """Shaping: reward per metre of decrease of the geodesic distance to the goal (0 = off)."""
+    collision_ends_episode: bool = False
+    """End the episode (terminated, no success) when the agent touches a wall: seed 001's
+    collision-avoiding training; False is collision-indifferent."""
+    fovy: float = 70.0
+    """Vertical field of view of the egocentric camera, degrees."""
+    motion: Motion = field(default_factory=Motion)
+    """Agent dynamics and control rate (see ``envs.world.Motion``)."""
+
+    def __post_init__(self):
+        if self.family not in FAMILIES:
+            raise ValueError(f"family={self.family!r} is unknown; use one of {sorted(FAMILIES)}")
+        for name, allowed in (("textures", ("static", "random")), ("expert", ("demo", "geodesic"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name}={getattr(self, name)!r} is unknown; use one of {allowed}")
+        h, w = self.image_size = tuple(int(v) for v in self.image_size)
+        if h < 8 or w < 8:
+            raise ValueError(f"image_size={self.image_size} is too small; use at least (8, 8)")
+        if self.time_limit <= 0:
+            raise ValueError(f"time_limit={self.time_limit} must be positive (seconds)")
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> "NavConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise TypeError(f"unknown option(s) {unknown}; known options: {sorted(known)}")
+        return cls(**kwargs)
+
+    def load_layouts(self) -> list[Layout]:
+        if self.layouts:
+            return [lay if isinstance(lay, Layout) else parse_layout(lay, name=f"layout-{i}")
+                    for i, lay in enumerate(self.layouts)]
+        return load_suite(self.suite or FAMILIES[self.family])
+
+
+class NavTask:
+    """Episodes in a :class:`Maze`; ``reset`` and ``step`` return plain numpy observations."""
+
+    def __init__(self, config: NavConfig, seed: int | None = None):
+        self.config = config
+        self.layouts = config.load_layouts()
+        if config.layout is not None and not 0 <= config.layout < len(self.layouts):
+            raise ValueError(f"layout={config.layout} is out of range; the suite has "
+                             f"{len(self.layouts)} layouts (0..{len(self.layouts) - 1})")
+        self.fields: list[Fields] = [compute_fields(lay) for lay in self.layouts]
+        self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
+                         config.motion, config.fovy)
+        self.random_spawn = (config.family == "labmaze" if config.random_spawn is None
+                             else config.random_spawn)
+        self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
+        self.rng = np.random.default_rng(seed)
+        self.layout_id = -1
+
+    # -- episode ----------------------------------------------------------------------------
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> dict:
+        cfg, rng = self.config, self.rng
+        self.layout_id = cfg.layout if cfg.layout is not None else int(rng.integers(len(self.layouts)))
+        layout = self.layout
+        maze = self.maze
+        maze.load(layout, int(rng.integers(len(maze.wall_textures))),
+                  int(rng.integers(len(maze.floor_textures))))
+        self._experts = [CellPolicy(layout, kind, CELL, self.fields[self.layout_id])
+                         for kind in ("demo", "geodesic")]
+        maze.place_agent(*self._spawn(layout, rng))
+        self.steps, self.apples_left = 0, set(range(len(maze.apple_cells)))
+        obs = self._observe()
+        self._last_distance = float(obs["geodesic_distance"][0])
+        return obs
+
+    @property
+    def layout(self) -> Layout:
+        return self.layouts[self.layout_id]
+
+    def _spawn(self, layout: Layout, rng) -> tuple[np.ndarray, float]:
+        rows = layout.shape[0]
+        if self.random_spawn:
+            cells = [c for c in layout.cells(".Sima") if c != layout.goal]
+            cell = cells[int(rng.integers(len(cells)))]
+            return cell_centre(cell, rows, CELL), float(rng.uniform(-math.pi, math.pi))
+        demo = layout.demo
+        heading = 0.0
+        if len(demo) > 1:
+            dr, dc = demo[1][0] - demo[0][0], demo[1][1] - demo[0][1]
+            heading = math.atan2(-dr, dc)
+        return cell_centre(demo[0], rows, CELL), heading
+
+    def step(self, action: int, speed: float = 1.0):
+        """Advance one control step: returns (obs, reward, terminated, truncated, info)."""
+        if not 0 <= int(action) < len(MOVES):
+            raise ValueError(f"action={action} is out of range; use 0 forward, 1 reverse, "
+                             "2 turn left, 3 turn right")
+        cfg = self.config
+        speed = float(np.clip(speed, 0.0, 1.0)) if cfg.speed_action else 1.0
+        self.maze.act(int(action), speed)
+        self.steps += 1
+        obs = self._observe()
+        rows, cols = self.layout.shape
+        cell = cell_of(obs["position"], rows, cols, CELL)
+        glyph = self.layout.rows[cell[0]][cell[1]]
+        success, death = glyph == GOAL, glyph in HAZARDS
+        collision = self.maze.touching_wall()
+        reward = cfg.goal_reward * success + cfg.death_reward * death
+        for i in [i for i in self.apples_left if self.maze.apple_cells[i] == cell]:
+            self.apples_left.discard(i)
+            self.maze.eat_apple(i)
+            reward += cfg.apple_reward
+        distance = float(obs["geodesic_distance"][0])
+        reward += cfg.progress_reward * (self._last_distance - distance)
+        self._last_distance = distance
+        terminated = success or death or (collision and cfg.collision_ends_episode)
+        truncated = not terminated and self.steps >= self.max_steps
+        info = {"success": success, "death": death, "collision": collision,
+                "layout_name": self.layout.name, "steps": self.steps}
+        return obs, float(reward), bool(terminated), bool(truncated), info
+
+    # -- observations -----------------------------------------------------------------------
+    def _observe(self) -> dict:
+        cfg = self.config
+        rgb, depth = self.maze.render(cfg.depth)
+        if cfg.crop_bottom:
+            half = rgb.shape[0] // 2
+            rgb = rgb[half:]
+            depth = depth[half:] if depth is not None else None
+        position, heading, velocity = self.maze.pose()
+        obs = {"pixels": rgb}
+        if depth is not None:
+            obs["depth"] = depth
+        distance = geodesic_distance(self.fields[self.layout_id], self.layout, position, CELL)
+        demo_action, geodesic_action = (int(e(position, heading)) for e in self._experts)
+        obs.update(
+            position=position, heading=np.array([heading], dtype=np.float32), velocity=velocity,
+            geodesic_distance=np.array([distance], dtype=np.float32),
+            expert_action=np.int64(demo_action if cfg.expert == "demo" else geodesic_action),
+            geodesic_action=np.int64(geodesic_action), layout_id=np.int64(self.layout_id))
+        return obs
+
+    @property
+    def observation_shapes(self) -> dict:
+        h, w = self.config.image_size
+        h = h - h // 2 if self.config.crop_bottom else h
+        shapes = {"pixels": (h, w, 3)}
+        if self.config.depth:
+            shapes["depth"] = (h, w)
+        return shapes
+
+    def render_top_down(self, size: int = 320) -> np.ndarray:
+        return self.maze.render_top_down(size)

@@ -1,0 +1,158 @@
+"""Runtime control of the compiled world: load a layout, place and drive the agent, render."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from envs import textures
+from envs.experts import cell_centre, cell_of
+from envs.layout import APPLE, GOAL, WALL, Layout
+from envs.render import Camera
+from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TILE_KINDS,
+                        WALL_HEIGHT, Capacity, Motion, build_physics)
+
+_RGB_ROLE = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
+_HIDDEN_Z = -5.0
+#: Per action: (forward, turn) velocity command signs.
+_COMMANDS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+
+
+class Maze:
+    """A compiled world that holds any layout within ``capacity``.
+
+    Args:
+        capacity: pool sizes (see :class:`envs.world.Capacity`).
+        texture_mode: ``"static"`` (two fixed textures) or ``"random"`` (the full pools).
+        image_size: (height, width) of the egocentric camera.
+        motion: agent dynamics.
+        fovy: vertical field of view of the egocentric camera, degrees.
+    """
+
+    def __init__(self, capacity: Capacity, texture_mode: str = "static",
+                 image_size=(120, 160), motion: Motion = Motion(), fovy: float = 70.0):
+        if texture_mode not in ("static", "random"):
+            raise ValueError(f"textures={texture_mode!r} is unknown; use 'static' or 'random'")
+        if texture_mode == "random":
+            self.wall_textures, self.floor_textures = textures.pool("wall"), textures.pool("floor")
+        else:
+            self.wall_textures, self.floor_textures = (textures.STATIC_WALL,), (textures.STATIC_FLOOR,)
+        self.capacity, self.motion = capacity, motion
+        self.physics = build_physics(capacity, self.wall_textures, self.floor_textures,
+                                     image_size, motion, fovy)
+        self._index()
+        self.ego = Camera(self.physics, "ego", *image_size, hidden_groups=(HIDDEN_GROUP, AGENT_GROUP))
+        self._top: Camera | None = None
+        self._substeps = max(1, round(motion.control_dt / motion.physics_dt))
+        self.layout: Layout | None = None
+
+    def _index(self) -> None:
+        model = self.physics.model
+        ids = lambda prefix, n: np.array([model.name2id(f"{prefix}_{i}", "geom") for i in range(n)],
+                                         dtype=np.int64)
+        cap = self.capacity
+        self._walls, self._tiles, self._apples = ids("wall", cap.walls), ids("tile", cap.tiles), \
+            ids("apple", cap.apples)
+        self._goal = model.name2id("goal", "geom")
+        self._agent_geom = model.name2id("agent", "geom")
+        self._mat = {name: model.name2id(name, "material")
+                     for name in ("wall", "floor", *TILE_KINDS.values())}
+        tex = lambda specs: np.array([model.name2id(s.name, "texture") for s in specs])
+        self._wall_tex, self._floor_tex = tex(self.wall_textures), tex(self.floor_textures)
+        self._slide_actuators = np.array([model.name2id(f"v_slide_{a}", "actuator") for a in "xy"])
+        self._slide_dofs = np.array([model.jnt_dofadr[model.name2id(f"slide_{a}", "joint")]
+                                     for a in "xy"])
+
+    # -- layout -----------------------------------------------------------------------------
+    def _place(self, pool: np.ndarray, cells, z: float) -> None:
+        model = self.physics.model
+        rows = self.layout.shape[0]
+        used = pool[:len(cells)]
+        if len(cells):
+            xy = np.array([cell_centre(cell, rows, CELL) for cell in cells])
+            model.geom_pos[used] = np.column_stack([xy, np.full(len(cells), z)])
+        model.geom_group[used] = 0
+        model.geom_pos[pool[len(cells):], 2] = _HIDDEN_Z
+        model.geom_group[pool[len(cells):]] = HIDDEN_GROUP
+
+    def load(self, layout: Layout, wall_texture: int = 0, floor_texture: int = 0) -> None:
+        """Move the pools into ``layout``'s shape and choose textures (indices into the pools)."""
+        if not self.capacity.holds(layout):
+            raise ValueError(f"layout {layout.name!r} ({layout.shape[0]}x{layout.shape[1]}) does "
+                             f"not fit this world's pools {self.capacity}; build the env with it "
+                             "in its layouts")
+        self.layout = layout
+        model = self.physics.model
+        self._place(self._walls, layout.cells(WALL), WALL_HEIGHT / 2)
+        tile_cells = layout.cells("".join(TILE_KINDS))
+        self._place(self._tiles, tile_cells, 0.004)
+        grid = layout.grid
+        model.geom_matid[self._tiles[:len(tile_cells)]] = [self._mat[TILE_KINDS[grid[c]]]
+                                                           for c in tile_cells]
+        self.apple_cells = layout.cells(APPLE)
+        self._place(self._apples, self.apple_cells, 0.2)
+        model.geom_pos[self._goal] = (*cell_centre(layout.goal, layout.shape[0], CELL), 0.3)
+        model.mat_texid[self._mat["wall"], _RGB_ROLE] = self._wall_tex[wall_texture]
+        model.mat_texid[self._mat["floor"], _RGB_ROLE] = self._floor_tex[floor_texture]
+        kinds = {k: i for i, k in enumerate(FLOOR_DYNAMICS)}
+        self._dynamics_grid = np.vectorize(lambda g: kinds.get(TILE_KINDS.get(g, "floor"), 0))(grid)
+        self._dynamics_table = np.array(list(FLOOR_DYNAMICS.values()))
+        self._current_dynamics = -1
+
+    def eat_apple(self, index: int) -> None:
+        """Hide apple ``index`` (in :attr:`apple_cells` order)."""
+        self.physics.model.geom_group[self._apples[index]] = HIDDEN_GROUP
+
+    # -- agent ------------------------------------------------------------------------------
+    def place_agent(self, position, heading: float) -> None:
+        data = self.physics.data
+        mujoco.mj_resetData(self.physics.model.ptr, data.ptr)
+        data.qpos[:3] = (position[0], position[1], heading)
+        mujoco.mj_forward(self.physics.model.ptr, data.ptr)
+
+    def _apply_floor_dynamics(self) -> None:
+        rows, cols = self.layout.shape
+        kind = self._dynamics_grid[cell_of(self.physics.data.qpos[:2], rows, cols, CELL)]
+        if kind == self._current_dynamics:
+            return
+        traction, friction = self._dynamics_table[kind]
+        model = self.physics.model
+        gain = self.motion.gain * traction
+        model.actuator_gainprm[self._slide_actuators, 0] = gain
+        model.actuator_biasprm[self._slide_actuators, 2] = -gain
+        model.dof_frictionloss[self._slide_dofs] = friction
+        self._current_dynamics = kind
+
+    def act(self, action: int, speed: float = 1.0) -> None:
+        """Drive one control step with a discrete action and a speed in [0, 1]."""
+        forward, turn = _COMMANDS[action]
+        m = self.motion
+        v = speed * (m.forward_speed if forward > 0 else m.reverse_speed) * forward
+        yaw = self.physics.data.qpos[2]
+        self.physics.data.ctrl[:] = (v * math.cos(yaw), v * math.sin(yaw), speed * m.turn_rate * turn)
+        self._apply_floor_dynamics()
+        mujoco.mj_step(self.physics.model.ptr, self.physics.data.ptr, nstep=self._substeps)
+
+    def pose(self) -> tuple[np.ndarray, float, np.ndarray]:
+        """(position (2,), heading in [-pi, pi), body-frame velocity (forward, lateral, yaw rate))."""
+        data = self.physics.data
+        yaw = float(data.qpos[2])
+        c, s = math.cos(yaw), math.sin(yaw)
+        vx, vy, wz = data.qvel[:3]
+        velocity = np.array([c * vx + s * vy, -s * vx + c * vy, wz], dtype=np.float32)
+        return data.qpos[:2].astype(np.float32), math.remainder(yaw, math.tau), velocity
+
+    def touching_wall(self) -> bool:
+        return self.physics.data.ncon > 0
+
+    # -- pictures ---------------------------------------------------------------------------
+    def render(self, depth: bool = True):
+        return self.ego.render(depth)
+
+    def render_top_down(self, size: int = 320) -> np.ndarray:
+        """A top-down RGB picture of the whole world (agent included)."""
+        if self._top is None:
+            self._top = Camera(self.physics, "top_down", size, size, hidden_groups=(HIDDEN_GROUP,))
+        return self._top.render(False)[0]

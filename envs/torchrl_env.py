@@ -1,0 +1,101 @@
+"""TorchRL interface: :func:`make_env` returns an ``EnvBase`` usable by TorchRL collectors.
+
+Keys (root): ``pixels`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres (``depth=True``);
+``position`` float32 (2,); ``heading`` float32 (1,); ``velocity`` float32 (3,) body frame
+(forward, lateral, yaw rate); ``geodesic_distance`` float32 (1,); ``expert_action`` int64 ()
+(pi_t's label); ``geodesic_action`` int64 (); ``layout_id`` int64 (); ``success``, ``death``,
+``collision`` bool (1,). Action: ``action`` int64 () in {0 forward, 1 reverse, 2 turn left,
+3 turn right}; with ``speed_action=True`` also ``speed`` float32 (1,) in [0, 1].
+``reward`` float32 (1,); ``done``/``terminated``/``truncated`` bool (1,).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from envs.core import NavConfig, NavTask
+
+_FLAGS = ("success", "death", "collision")
+
+
+class NavTorchEnv(EnvBase):
+    """A mindagger maze as a TorchRL environment (batch size ``[]``).
+
+    Args:
+        seed: seed of the env's generator (layouts, textures, spawns); None for a random one.
+        device: torch device of the returned tensors.
+        **options: fields of :class:`envs.core.NavConfig`.
+    """
+
+    def __init__(self, seed: int | None = None, device="cpu", **options):
+        super().__init__(device=device, batch_size=torch.Size([]))
+        self.config = NavConfig.from_kwargs(**options)
+        self.task = NavTask(self.config, seed=seed)
+        self._make_specs()
+
+    def _make_specs(self) -> None:
+        shapes = self.task.observation_shapes
+        flag = lambda: Categorical(2, shape=(1,), dtype=torch.bool)
+        obs = Composite(
+            pixels=Bounded(0, 255, shapes["pixels"], dtype=torch.uint8),
+            position=Unbounded((2,), dtype=torch.float32),
+            heading=Bounded(-math.pi, math.pi, (1,), dtype=torch.float32),
+            velocity=Unbounded((3,), dtype=torch.float32),
+            geodesic_distance=Unbounded((1,), dtype=torch.float32),
+            expert_action=Categorical(4, shape=(), dtype=torch.int64),
+            geodesic_action=Categorical(4, shape=(), dtype=torch.int64),
+            layout_id=Categorical(len(self.task.layouts), shape=(), dtype=torch.int64),
+            **{name: flag() for name in _FLAGS})
+        if "depth" in shapes:
+            obs["depth"] = Unbounded(shapes["depth"], dtype=torch.float32)
+        self.observation_spec = obs
+        actions = Composite(action=Categorical(4, shape=(), dtype=torch.int64))
+        if self.config.speed_action:
+            actions["speed"] = Bounded(0.0, 1.0, (1,), dtype=torch.float32)
+        self.full_action_spec = actions
+        self.reward_spec = Unbounded((1,), dtype=torch.float32)
+        self.full_done_spec = Composite(done=flag(), terminated=flag(), truncated=flag())
+
+    def _to_tensordict(self, obs: dict, flags: dict) -> TensorDict:
+        out = {key: torch.from_numpy(np.asarray(value)) for key, value in obs.items()}
+        for name in _FLAGS:
+            out[name] = torch.tensor([bool(flags.get(name, False))])
+        return TensorDict(out, batch_size=[], device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        out = self._to_tensordict(self.task.reset(), {})
+        false = torch.zeros(1, dtype=torch.bool)
+        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        speed = tensordict.get("speed", None)
+        speed = float(speed.reshape(-1)[0]) if speed is not None else 1.0
+        obs, reward, terminated, truncated, info = self.task.step(
+            int(tensordict.get("action")), speed)
+        out = self._to_tensordict(obs, info)
+        out.update({"reward": torch.tensor([reward], dtype=torch.float32),
+                    "done": torch.tensor([terminated or truncated]),
+                    "terminated": torch.tensor([terminated]),
+                    "truncated": torch.tensor([truncated])})
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.task.seed(seed)
+
+    def render_top_down(self, size: int = 320) -> np.ndarray:
+        """Top-down RGB picture of the current world."""
+        return self.task.render_top_down(size)
+
+
+def make_env(seed: int | None = None, device="cpu", **options) -> NavTorchEnv:
+    """Build a TorchRL env; ``options`` are :class:`envs.core.NavConfig` fields, e.g.
+    ``make_env(family="course", suite="course-train", image_size=(60, 80), textures="random")``.
+    """
+    return NavTorchEnv(seed=seed, device=device, **options)
