@@ -1,0 +1,26 @@
+"""Networks shared by the losses and the collectors.
+
+- :mod:`losses.networks.reactive`: the seed-000 CNN (imitation policy) and a Q-network on its trunk.
+- :mod:`losses.networks.navigation`: NavA3C+D1D2 (two LSTMs, policy/value and depth heads).
+"""
+from losses.networks.navigation import NavModules, NavNetConfig, make_nav_a3c_d1d2
+from losses.networks.reactive import (
+    Seed000Head,
+    Seed000Net,
+    Seed000Trunk,
+    last_kernel,
+    make_q_network,
+    make_seed000_policy,
+)
+
+__all__ = [
+    "NavModules",
+    "NavNetConfig",
+    "Seed000Head",
+    "Seed000Net",
+    "Seed000Trunk",
+    "last_kernel",
+    "make_nav_a3c_d1d2",
+    "make_q_network",
+    "make_seed000_policy",
+]

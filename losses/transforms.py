@@ -1,0 +1,82 @@
+"""Env-side transform for the recurrent navigation network's extra inputs.
+
+TorchRL 0.14.1 ships no transform that exposes the previous action and reward as
+observations, so :class:`PrevActionReward` does it. Keys written (root and ``"next"``):
+
+- ``"prev_action"`` int64, shape ``batch`` (like ``"action"``): the action that led to this
+  observation, ``-1`` right after a reset (encoded by the network as an all-zero one-hot).
+- ``"prev_reward"`` float32, shape ``batch + (1,)``: the reward received with this
+  observation, ``0`` right after a reset.
+
+Use with the network's primers and :class:`~torchrl.envs.InitTracker`::
+
+    env = TransformedEnv(base_env, Compose(InitTracker(), PrevActionReward(), nav.make_primers()))
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs import Transform
+
+
+class PrevActionReward(Transform):
+    """Write ``prev_action`` / ``prev_reward`` observations (see the module docstring).
+
+    Args:
+        num_actions: size of the categorical action space (bounds the spec: -1 .. n-1).
+        action_key: the env's action entry (int64, categorical encoding).
+        reward_key: the env's reward entry.
+        prev_action_key: output entry for the previous action.
+        prev_reward_key: output entry for the previous reward.
+    """
+
+    def __init__(
+        self,
+        num_actions: int = 4,
+        *,
+        action_key: str = "action",
+        reward_key: str = "reward",
+        prev_action_key: str = "prev_action",
+        prev_reward_key: str = "prev_reward",
+    ) -> None:
+        super().__init__(in_keys=[], out_keys=[prev_action_key, prev_reward_key])
+        self.num_actions = num_actions
+        self.action_key, self.reward_key = action_key, reward_key
+        self.prev_action_key, self.prev_reward_key = prev_action_key, prev_reward_key
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self.action_key, None)
+        if action is None or action.is_floating_point():
+            raise ValueError(
+                f"PrevActionReward needs an integer (categorical) action at {self.action_key!r}; "
+                "one-hot or continuous actions are not supported."
+            )
+        if action.shape[-1:] == (1,) and action.ndim > len(tensordict.batch_size):
+            action = action.squeeze(-1)
+        next_tensordict.set(self.prev_action_key, action.long().clone())
+        next_tensordict.set(self.prev_reward_key, next_tensordict.get(self.reward_key).float().clone())
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        shape = tensordict_reset.batch_size
+        device = tensordict_reset.device
+        prev_action = torch.full(shape, -1, dtype=torch.int64, device=device)
+        prev_reward = torch.zeros(*shape, 1, dtype=torch.float32, device=device)
+        reset = tensordict.get("_reset", None) if tensordict is not None else None
+        if reset is not None and self.prev_action_key in tensordict.keys():
+            mask = reset.reshape(shape)
+            prev_action = torch.where(mask, prev_action, tensordict.get(self.prev_action_key))
+            prev_reward = torch.where(mask.unsqueeze(-1), prev_reward, tensordict.get(self.prev_reward_key))
+        tensordict_reset.set(self.prev_action_key, prev_action)
+        tensordict_reset.set(self.prev_reward_key, prev_reward)
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        shape = observation_spec.shape
+        device = observation_spec.device
+        observation_spec[self.prev_action_key] = Bounded(
+            -1, self.num_actions - 1, shape=shape, dtype=torch.int64, device=device
+        )
+        observation_spec[self.prev_reward_key] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
+        return observation_spec
