@@ -55,6 +55,8 @@ class Maze:
         cap = self.capacity
         self._walls, self._tiles, self._apples = ids("wall", cap.walls), ids("tile", cap.tiles), \
             ids("apple", cap.apples)
+        self._wall_bodies = np.array([model.name2id(f"wall_{i}", "body") for i in range(cap.walls)],
+                                     dtype=np.int64)
         self._goal = model.name2id("goal", "geom")
         self._agent_geom = model.name2id("agent", "geom")
         self._mat = {name: model.name2id(name, "material")
@@ -66,16 +68,19 @@ class Maze:
                                      for a in "xy"])
 
     # -- layout -----------------------------------------------------------------------------
-    def _place(self, pool: np.ndarray, cells, z: float) -> None:
+    def _place(self, pool: np.ndarray, cells, z: float, bodies: np.ndarray | None = None) -> None:
+        """Move the first ``len(cells)`` geoms of ``pool`` (or their mocap ``bodies``) to cells."""
         model = self.physics.model
-        rows = self.layout.shape[0]
-        used = pool[:len(cells)]
+        positions = np.full((len(pool), 3), (0.0, 0.0, _HIDDEN_Z))
         if len(cells):
-            xy = np.array([cell_centre(cell, rows, CELL) for cell in cells])
-            model.geom_pos[used] = np.column_stack([xy, np.full(len(cells), z)])
-        model.geom_group[used] = 0
-        model.geom_pos[pool[len(cells):], 2] = _HIDDEN_Z
-        model.geom_group[pool[len(cells):]] = HIDDEN_GROUP
+            xy = np.array([cell_centre(cell, self.layout.shape[0], CELL) for cell in cells])
+            positions[:len(cells)] = np.column_stack([xy, np.full(len(cells), z)])
+        if bodies is None:
+            model.geom_pos[pool] = positions
+        else:
+            model.body_pos[bodies] = positions
+            self.physics.data.mocap_pos[model.body_mocapid[bodies]] = positions
+        model.geom_group[pool] = np.where(np.arange(len(pool)) < len(cells), 0, HIDDEN_GROUP)
 
     def load(self, layout: Layout, wall_texture: int = 0, floor_texture: int = 0) -> None:
         """Move the pools into ``layout``'s shape and choose textures (indices into the pools)."""
@@ -85,7 +90,7 @@ class Maze:
                              "in its layouts")
         self.layout = layout
         model = self.physics.model
-        self._place(self._walls, layout.cells(WALL), WALL_HEIGHT / 2)
+        self._place(self._walls, layout.cells(WALL), WALL_HEIGHT / 2, self._wall_bodies)
         tile_cells = layout.cells("".join(TILE_KINDS))
         self._place(self._tiles, tile_cells, 0.004)
         grid = layout.grid

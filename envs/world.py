@@ -31,7 +31,7 @@ HIDDEN_GROUP = 5      # geom group never rendered (unused pool geoms)
 AGENT_GROUP = 1       # the agent's own body: drawn top-down, not in its own eyes
 TILE_KINDS = {LAVA: "lava", WATER: "water", BRIDGE: "bridge", ICE: "ice", MUD: "mud"}
 #: Per floor kind: (traction = actuator gain scale, dry friction in newtons).
-FLOOR_DYNAMICS = {"floor": (1.0, 0.3), "ice": (0.12, 0.0), "mud": (1.0, 1.2), "bridge": (1.0, 0.3)}
+FLOOR_DYNAMICS = {"floor": (1.0, 0.5), "ice": (0.12, 0.0), "mud": (1.0, 12.0), "bridge": (1.0, 0.5)}
 _TILE_COLOURS = {"lava": (1.0, 0.35, 0.05, 1), "water": (0.1, 0.3, 0.85, 1),
                  "bridge": (0.55, 0.36, 0.18, 1), "ice": (0.78, 0.92, 1.0, 1),
                  "mud": (0.33, 0.24, 0.14, 1)}
@@ -75,7 +75,12 @@ class Motion:
 
 def add_arena(root: mjcf.RootElement, capacity: Capacity, wall_textures, floor_textures,
               image_size: tuple[int, int]) -> None:
-    """Floor plane, sky, lights, materials and the geom pools of walls, tiles, apples, goal."""
+    """Floor plane, sky, lights, materials and the geom pools of walls, tiles, apples, goal.
+
+    Walls sit in mocap bodies (moved through ``body_pos``/``mocap_pos``) because MuJoCo's
+    collision mid-phase keeps per-body bounding volumes computed at compile time: a wall geom
+    moved inside the world body would be invisible to collisions.
+    """
     height, width = image_size
     extent = math.hypot(capacity.rows, capacity.cols) * CELL
     root.statistic.extent = extent
@@ -107,9 +112,10 @@ def add_arena(root: mjcf.RootElement, capacity: Capacity, wall_textures, floor_t
     half = (capacity.cols * CELL / 2, capacity.rows * CELL / 2)
     world.add("geom", name="floor", type="plane", size=(half[0], half[1], 0.1),
               pos=(half[0], half[1], 0), material="floor", contype=0, conaffinity=0)
-    for i in range(capacity.walls):
-        world.add("geom", name=f"wall_{i}", type="box", material="wall", contype=1, conaffinity=0,
-                  size=(CELL / 2, CELL / 2, WALL_HEIGHT / 2), pos=(0, 0, -5), group=HIDDEN_GROUP)
+    for i in range(capacity.walls):  # mocap bodies: their collision bounds move with them
+        body = world.add("body", name=f"wall_{i}", mocap=True, pos=(0, 0, -5))
+        body.add("geom", name=f"wall_{i}", type="box", material="wall", contype=1, conaffinity=0,
+                 size=(CELL / 2, CELL / 2, WALL_HEIGHT / 2), group=HIDDEN_GROUP)
     for i in range(capacity.tiles):
         world.add("geom", name=f"tile_{i}", type="box", material="floor", contype=0,
                   conaffinity=0, size=(CELL / 2, CELL / 2, 0.004), pos=(0, 0, -5),

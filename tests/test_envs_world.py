@@ -1,0 +1,148 @@
+"""The world's physics, rendering, rewards and terminations, and the experts' success."""
+
+import numpy as np
+import pytest
+
+from envs.core import NavConfig, NavTask
+from envs.experts import FORWARD, TURN_LEFT
+from envs.suites import load_suite
+from envs.world import Capacity
+from envs.maze import Maze
+
+CORRIDOR = "*******\n*S...G*\n*.....*\n*******"
+HAZARD = "*******\n*S.L.G*\n*.....*\n*******"
+
+
+def task(layout, **options):
+    options.setdefault("image_size", (32, 40))
+    return NavTask(NavConfig(layouts=(layout,), **options), seed=0)
+
+
+@pytest.mark.parametrize("suite", ["course-train", "course-test", "labmaze-static"])
+def test_every_suite_layout_compiles_and_renders(suite):
+    for layout in load_suite(suite):
+        maze = Maze(Capacity.for_layouts([layout]), image_size=(16, 16))
+        maze.load(layout)
+        maze.place_agent((1.5, 1.5), 0.0)
+        rgb, depth = maze.render(depth=True)
+        assert rgb.shape == (16, 16, 3) and rgb.std() > 0 and np.isfinite(depth).all()
+
+
+def test_depth_straight_ahead_of_a_wall():
+    # Spawn centre x = 1.5 m facing +x; the wall behind the goal cell starts at x = 6 m.
+    world = task(CORRIDOR, image_size=(33, 41))
+    obs = world.reset()
+    centre = obs["depth"][16, 20]
+    assert abs(centre - 4.5) / 4.5 < 0.05, centre
+
+
+def test_goal_block_is_visible_and_red_when_facing_it():
+    obs = task(CORRIDOR, image_size=(60, 80)).reset()
+    r, g, b = (obs["pixels"][..., i].astype(int) for i in range(3))
+    red = (r > 150) & (g < 80) & (b < 80)
+    assert red[:, 30:50].sum() > 20, red.sum()
+    assert not red[:, :10].any()  # nothing else is red
+
+
+def test_goal_ends_episode_with_success_and_reward():
+    world = task(CORRIDOR)
+    world.reset()
+    for _ in range(40):
+        _, reward, terminated, truncated, info = world.step(FORWARD)
+        if terminated:
+            break
+    assert terminated and info["success"] and not info["death"] and reward >= 10.0
+
+
+def test_hazard_terminates_with_the_death_flag():
+    world = task(HAZARD)
+    world.reset()
+    for _ in range(40):
+        _, reward, terminated, _, info = world.step(FORWARD)
+        if terminated:
+            break
+    assert terminated and info["death"] and not info["success"] and reward == -10.0
+
+
+def test_time_limit_truncates():
+    world = task(CORRIDOR, time_limit=1.0)
+    world.reset()
+    flags = [world.step(TURN_LEFT)[2:4] for _ in range(10)]
+    assert flags[-1] == (False, True) and all(f == (False, False) for f in flags[:-1])
+
+
+def test_walls_are_real_contacts():
+    world = task("*****\n*S.G*\n*...*\n*****", collision_ends_episode=True)
+    world.reset()
+    for _ in range(5):  # face the wall above (+y, 1.5 rad), then drive into it
+        world.step(TURN_LEFT)
+    ys = []
+    for _ in range(15):
+        obs, _, terminated, _, info = world.step(FORWARD)
+        ys.append(obs["position"][1])
+        if terminated:
+            break
+    assert info["collision"] and terminated and not info["success"]
+    assert max(ys) < 3.0 - 0.15  # wall face at y = 3 m, agent radius 0.2 m (soft contact)
+
+
+def test_apples_reward_once():
+    world = task("*******\n*Saa.G*\n*.....*\n*******")
+    world.reset()
+    total, terminated = 0.0, False
+    while not terminated:
+        _, reward, terminated, _, _ = world.step(FORWARD)
+        total += reward
+    assert total == pytest.approx(12.0)  # two apples, then the goal
+
+
+def test_floor_kinds_change_dynamics():
+    def distance(glyph):
+        world = task(f"**********\n*S{glyph * 5}.G*\n*........*\n**********", depth=False)
+        start = world.reset()["position"][0]
+        for _ in range(8):
+            obs = world.step(FORWARD)[0]
+        return obs["position"][0] - start
+    normal, mud = distance("."), distance("m")
+    assert mud < 0.9 * normal
+
+
+def test_random_textures_change_between_episodes():
+    world = task(CORRIDOR, textures="random", depth=False)
+    frames = {world.reset()["pixels"].tobytes() for _ in range(4)}
+    assert len(frames) > 1
+    static = task(CORRIDOR, depth=False)
+    assert len({static.reset()["pixels"].tobytes() for _ in range(3)}) == 1
+
+
+def test_crop_keeps_the_bottom_half():
+    full = task(CORRIDOR, image_size=(40, 40)).reset()
+    crop = task(CORRIDOR, image_size=(40, 40), crop_bottom=True).reset()
+    assert crop["pixels"].shape == (20, 40, 3) and crop["depth"].shape == (20, 40)
+    assert np.array_equal(crop["pixels"], full["pixels"][20:])
+
+
+def success_rate(suite, textures, layouts, expert="demo"):
+    world = NavTask(NavConfig(suite=suite, textures=textures, depth=False, image_size=(16, 16),
+                              expert=expert), seed=1)
+    wins = 0
+    for index in layouts:
+        world.config.layout = index
+        obs = world.reset()
+        while True:
+            obs, _, terminated, truncated, info = world.step(int(obs["expert_action"]))
+            if terminated or truncated:
+                break
+        wins += info["success"]
+    return wins / len(layouts)
+
+
+@pytest.mark.parametrize("suite, layouts", [("course-train", range(0, 20, 4)),
+                                            ("course-test", range(0, 10, 2))])
+@pytest.mark.parametrize("textures", ["static", "random"])
+def test_training_policy_solves_a_sample_of_each_suite(suite, layouts, textures):
+    assert success_rate(suite, textures, list(layouts)) >= 0.95
+
+
+def test_geodesic_expert_solves_courses():
+    assert success_rate("course-test", "static", [1, 3, 5], expert="geodesic") == 1.0
