@@ -1,12 +1,16 @@
 """mindagger worlds: dm_control-built mazes rendered off-screen, with the training policy pi_t.
 
-Importing this package chooses the off-screen GL backend (see :mod:`envs.gl`) before dm_control's
-rendering module is imported; nothing else happens at import.
+Importing this package does two things only: it chooses the off-screen GL backend (see
+:mod:`envs.gl`) before dm_control's rendering module is imported, and registers the Gymnasium
+ids ``mindagger/Course-v0`` and ``mindagger/LabMaze-v0`` (``gymnasium.make`` also accepts
+``"envs:mindagger/Course-v0"``, which imports this package first).
 """
 
 from envs import gl as _gl
+from envs import registration as _registration
 
 _gl.select_backend()
+_registration.register_envs()
 
 __all__ = ["make_env", "NavConfig", "parse_layout", "load_suite"]
 

@@ -1,4 +1,4 @@
-"""Gymnasium registration of the mindagger worlds (loaded through the `gymnasium.envs` entry point)."""
+"""Gymnasium registration of the mindagger worlds (run when the `envs` package is imported)."""
 
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ class TextureSpec:
 
 @functools.lru_cache(maxsize=None)
 def _reduced_png(path: str) -> bytes:
-    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    image = cv2.imread(path, cv2.IMREAD_REDUCED_COLOR_4)  # decoded at 1/4 size: 256x256
     if image is None:
         raise FileNotFoundError(f"texture {path!r} could not be read; reinstall labmaze")
     image = cv2.resize(image, (TEXTURE_SIZE, TEXTURE_SIZE), interpolation=cv2.INTER_AREA)

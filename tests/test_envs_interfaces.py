@@ -1,0 +1,92 @@
+"""Gymnasium and TorchRL interfaces, determinism across processes, GL backend choice."""
+
+import json
+import os
+import subprocess
+import sys
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from torchrl.envs.utils import check_env_specs
+
+import envs
+from envs.registration import ENV_IDS
+
+SMALL = {"image_size": (24, 32)}
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_check_env(env_id):
+    env = gymnasium.make(env_id, **SMALL)
+    check_env(env.unwrapped, skip_render_check=False)
+    env.close()
+
+
+def test_gymnasium_speed_action_space():
+    env = gymnasium.make("mindagger/Course-v0", speed_action=True, **SMALL).unwrapped
+    check_env(env)
+    env.reset(seed=0)
+    env.step({"action": 0, "speed": np.array([0.5], np.float32)})
+
+
+@pytest.mark.parametrize("family", ["course", "labmaze"])
+def test_torchrl_check_env_specs(family):
+    env = envs.make_env(family=family, seed=0, **SMALL)
+    check_env_specs(env)
+    rollout = env.rollout(5)
+    assert rollout["pixels"].dtype == torch.uint8 and rollout["pixels"].shape == (5, 24, 32, 3)
+    assert rollout["expert_action"].shape == (5,) and rollout["depth"].shape == (5, 24, 32)
+    assert rollout["next", "success"].shape == (5, 1)
+
+
+def test_torchrl_speed_action():
+    env = envs.make_env(seed=0, speed_action=True, **SMALL)
+    check_env_specs(env)
+    assert set(env.full_action_spec.keys()) == {"action", "speed"}
+
+
+def test_unknown_option_is_named():
+    with pytest.raises(TypeError, match="imagesize"):
+        envs.make_env(imagesize=(3, 3))
+    with pytest.raises(ValueError, match="textures='shiny'"):
+        envs.make_env(textures="shiny")
+    with pytest.raises(ValueError, match="layout=99 is out of range"):
+        envs.make_env(layout=99)
+
+
+FINGERPRINT = """
+import hashlib, json, gymnasium
+env = gymnasium.make("envs:mindagger/Course-v0", textures="random", image_size=(24, 32))
+out = []
+for i in range(3):
+    obs, _ = env.reset(seed={seed} if i == 0 else None)
+    out.append([int(obs["layout_id"]), hashlib.sha1(obs["pixels"].tobytes()).hexdigest()])
+print(json.dumps(out))
+"""
+
+
+def fingerprint(seed):
+    result = subprocess.run([sys.executable, "-c", FINGERPRINT.format(seed=seed)], check=True,
+                            capture_output=True, text=True, env=os.environ.copy(), timeout=120)
+    return json.loads(result.stdout.strip().splitlines()[-1])
+
+
+def test_same_seed_same_layouts_textures_and_frames_across_processes():
+    first, second, other = fingerprint(7), fingerprint(7), fingerprint(8)
+    assert first == second
+    assert first != other
+    assert len({frame for _, frame in first}) > 1
+
+
+BACKEND = "import os, envs; print(os.environ['MUJOCO_GL'])"
+
+
+def test_gl_backend_honours_user_choice_and_defaults_to_egl():
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    run = lambda extra: subprocess.run([sys.executable, "-c", BACKEND], capture_output=True,
+                                       text=True, env={**env, **extra}, check=True).stdout.strip()
+    assert run({}) == "egl"
+    assert run({"MUJOCO_GL": "osmesa"}) == "osmesa"
