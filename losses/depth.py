@@ -5,7 +5,8 @@ RGB frame. The auxiliary task is a classification: the image is area-averaged do
 coarse map (default 4x16) and each coarse pixel is put in one of ``num_bins`` depth classes.
 Bin edges are ``max_depth * (i / num_bins) ** power`` for ``i = 1 .. num_bins - 1``; with
 ``power > 1`` the near bins are narrower (Mirowski et al. quantise non-uniformly to favour
-close obstacles; ``power=1`` gives uniform bins). Non-finite depth (nothing hit) and depth
+close obstacles; ``power=1`` gives uniform bins); a value equal to an edge falls in the
+lower bin. Non-finite depth (nothing hit) and depth
 beyond ``max_depth`` fall in the last bin.
 
 :class:`DepthAuxiliary` is the one mechanism both actor-critic losses use
