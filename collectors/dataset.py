@@ -1,0 +1,217 @@
+"""The central MinDagger dataset: a TorchRL ``ReplayBuffer`` on ``LazyMemmapStorage``.
+
+Layout under a run directory ``root``::
+
+    root/dataset/storage/   memory-mapped columns (one file per key), written in place
+    root/dataset/*          writer / sampler / filter-counter state (``ReplayBuffer.dumps``)
+
+A stored state (one row) holds only what imitation needs:
+
+============================  ===========  =============================================
+key                           dtype/shape  meaning
+============================  ===========  =============================================
+``"pixels"``                  uint8 H×W×3  the observation the label belongs to
+``"expert_action"``           int64 ()     π_t's label
+``"depth"`` (``depth=True``)  float32 H×W  metres
+``"node_id"``                 int64 ()     agent node that saw the state
+``"episode_id"``              int64 ()     run index on that node
+``"layout_id"``               int64 ()     maze layout (-1 when the env has none)
+``"policy_version"``          int64 ()     version of the weights that acted (-1 unknown)
+``("next","policy_version")`` int64 ()     TorchRL's ``track_policy_version`` stamp
+============================  ===========  =============================================
+
+No next observation is stored. ``("next", "policy_version")`` is kept because TorchRL's
+multi-process collectors refuse an initialised storage without it when
+``track_policy_version=True``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyMemmapStorage, ReplayBuffer
+from torchrl.envs.transforms import Compose, Transform
+
+from collectors.filters import WriteFilter
+
+LABEL_KEY = "expert_action"
+ID_KEYS = ("node_id", "episode_id", "layout_id")
+VERSION_KEYS = ("policy_version", ("next", "policy_version"))
+
+
+def example_record(image_size: tuple[int, int], depth: bool = False) -> TensorDict:
+    """One zero row of the stored schema (used to initialise the storage)."""
+    h, w = _check_size(image_size)
+    row = {"pixels": torch.zeros(1, h, w, 3, dtype=torch.uint8),
+           LABEL_KEY: torch.zeros(1, dtype=torch.int64)}
+    if depth:
+        row["depth"] = torch.zeros(1, h, w, dtype=torch.float32)
+    for key in ID_KEYS + VERSION_KEYS:
+        row[key] = torch.full((1,), -1, dtype=torch.int64)
+    return TensorDict(row, batch_size=[1])
+
+
+class ImitationRecord(Transform):
+    """Write-path projection of collector rows onto the stored schema (module docstring).
+
+    Runs on ``extend`` (inverse path); put it *before* the filter in a ``Compose`` because
+    the inverse path runs right to left: ``Compose(ImitationRecord(...), DisagreementFilter())``
+    filters first, then projects. Rows arriving as ``None`` (all filtered out) stay ``None``.
+
+    Args:
+        image_size: ``(H, W)`` of the stored pixels; a batch of another size is refused.
+        depth: also store ``"depth"``.
+    """
+
+    def __init__(self, image_size: tuple[int, int], depth: bool = False):
+        super().__init__(in_keys=[], out_keys=[])
+        self.image_size, self.depth = _check_size(image_size), bool(depth)
+
+    def _inv_call(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
+        if tensordict is None or self.parent is not None:
+            return tensordict
+        tensordict = tensordict.reshape(-1) if tensordict.batch_dims else tensordict.unsqueeze(0)
+        pixels = tensordict.get("pixels")
+        expected = (*self.image_size, 3)
+        if pixels.dtype != torch.uint8 or tuple(pixels.shape[1:]) != expected:
+            raise ValueError(f"The dataset stores uint8 pixels of shape {expected}, the batch has "
+                             f"{pixels.dtype} {tuple(pixels.shape[1:])}; build the dataset with "
+                             "the image_size of the env (after any crop).")
+        out = TensorDict({"pixels": pixels, LABEL_KEY: tensordict.get(LABEL_KEY)},
+                         batch_size=tensordict.batch_size)
+        if self.depth:
+            out.set("depth", tensordict.get("depth").to(torch.float32))
+        missing = torch.full(tensordict.batch_size, -1, dtype=torch.int64)
+        for key in ID_KEYS:
+            out.set(key, tensordict.get(key, missing).reshape(-1).to(torch.int64))
+        acting = tensordict.get("acting_version", None)
+        stamped = tensordict.get("policy_version", missing)
+        version = stamped if acting is None else torch.where(acting >= 0, acting, stamped)
+        out.set("policy_version", version.reshape(-1).to(torch.int64))
+        out.set(("next", "policy_version"),
+                tensordict.get(("next", "policy_version"), stamped).reshape(-1).to(torch.int64))
+        return out
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+
+def make_dataset(root: str | Path, image_size: tuple[int, int], *,
+                 write_filter: WriteFilter | None = None, capacity: int = 1_000_000,
+                 depth: bool = False, batch_size: int | None = None,
+                 seed: int | None = None) -> ReplayBuffer:
+    """Create the dataset under ``root/dataset``, or reopen it if one was saved there.
+
+    Args:
+        root: the run directory.
+        image_size: ``(H, W)`` of the env's pixels.
+        write_filter: which states to keep (:mod:`collectors.filters`); ``None`` keeps all.
+        capacity: maximum number of states; the memmap files are sized for it up front
+            (sparse on disk until written). When full, the oldest states are overwritten.
+        depth: also store depth maps.
+        batch_size: default ``sample()`` batch size (``None``: pass it to ``sample(n)``).
+        seed: seed of the sampling generator (``None``: the global torch RNG).
+
+    Returns:
+        A shared ``ReplayBuffer`` whose write path is ``Compose(ImitationRecord, filter)``.
+        Reopening restores the states, the write cursor and the filter counters; the
+        image size and depth flag must match the saved ones.
+    """
+    directory = Path(root) / "dataset"
+    write_filter = write_filter if write_filter is not None else _keep_all()
+    transform = Compose(ImitationRecord(image_size, depth), write_filter)
+    generator = None if seed is None else torch.Generator().manual_seed(int(seed))
+    storage = LazyMemmapStorage(int(capacity), scratch_dir=directory / "storage",
+                                existsok=True)
+    buffer = ReplayBuffer(storage=storage, transform=transform, batch_size=batch_size,
+                          generator=generator, shared=True)
+    if (directory / "buffer_metadata.json").exists():
+        _check_schema(directory, image_size, depth, capacity)
+        buffer.loads(directory)
+        if seed is not None:  # a fixed seed wins over the saved sampling RNG state
+            buffer.set_rng(torch.Generator().manual_seed(int(seed)))
+    else:
+        directory.mkdir(parents=True, exist_ok=True)
+        _initialise(buffer, storage, example_record(image_size, depth))
+        save_dataset(buffer)
+    return buffer
+
+
+def save_dataset(buffer: ReplayBuffer) -> Path:
+    """Persist the write cursor, counts and filter counters of a :func:`make_dataset` buffer.
+
+    The states themselves are already on disk (memmap); this is cheap (no copy).
+    Returns the dataset directory.
+    """
+    directory = dataset_dir(buffer)
+    buffer.dumps(directory)
+    return directory
+
+
+def dataset_dir(buffer: ReplayBuffer) -> Path:
+    """The ``root/dataset`` directory of a buffer made by :func:`make_dataset`."""
+    scratch = getattr(buffer.storage, "scratch_dir", None)
+    if scratch is None:
+        raise ValueError("This replay buffer was not made by collectors.make_dataset (its "
+                         "storage has no scratch_dir); build it with make_dataset(root, ...).")
+    return Path(scratch).parent
+
+
+def write_filter_of(buffer: ReplayBuffer) -> WriteFilter | None:
+    """The :class:`~collectors.filters.WriteFilter` on a buffer's write path, if any."""
+    pending = [buffer.transform]
+    while pending:
+        t = pending.pop(0)
+        if isinstance(t, WriteFilter):
+            return t
+        if isinstance(t, Compose):
+            pending.extend(t)
+    return None
+
+
+def stored_bytes_per_state(buffer: ReplayBuffer) -> int:
+    """Bytes one stored state occupies (sum over the stored columns of one row)."""
+    columns = _columns(dataset_dir(buffer))
+    return sum(t[0].numel() * t.element_size() for t in columns.values(True, True))
+
+
+def _keep_all() -> WriteFilter:
+    from collectors.filters import KeepAll
+    return KeepAll()
+
+
+def _initialise(buffer: ReplayBuffer, storage: LazyMemmapStorage, example: TensorDict) -> None:
+    # Initialise the memmap columns from a schema row, then empty the buffer: a storage that
+    # is initialised before the collector starts needs no fake start-up batch (DESIGN.md).
+    ReplayBuffer(storage=storage).extend(example)
+    buffer.empty()
+
+
+def _columns(directory: Path) -> TensorDict:
+    """The stored columns, memory-mapped (nothing is read): shapes ``(capacity, ...)``."""
+    return TensorDict.load_memmap(directory / "storage")
+
+
+def _check_schema(directory: Path, image_size, depth, capacity) -> None:
+    columns = _columns(directory)
+    h, w = _check_size(image_size)
+    have, stored_depth = tuple(columns.get("pixels").shape), "depth" in columns.keys()
+    if have[1:] != (h, w, 3) or stored_depth != bool(depth):
+        raise ValueError(f"The dataset in {directory} stores pixels {have[1:]} and "
+                         f"depth={stored_depth}; reopen it with the same image_size and depth, "
+                         "or use another run directory.")
+    if have[0] != capacity:
+        raise ValueError(f"The dataset in {directory} has capacity {have[0]}, not {capacity}; "
+                         "reopen it with that capacity.")
+
+
+def _check_size(image_size) -> tuple[int, int]:
+    size = tuple(int(s) for s in image_size)
+    if len(size) != 2 or min(size) < 1:
+        raise ValueError(f"image_size must be (H, W) with positive sides, got {image_size}.")
+    return size

@@ -1,0 +1,165 @@
+"""Write-path filters: replay-buffer transforms that choose which states enter the dataset.
+
+They run on ``ReplayBuffer.extend`` (TorchRL's inverse path, like ``PolicyAgeFilter``): an
+``inv`` that returns fewer rows writes fewer rows, and ``None`` writes none. On the read path
+(``sample``) they are the identity.
+
+* :class:`DisagreementFilter` — keeps states where ``learner_action != expert_action``
+  (MinDagger, Expert MinDagger; Algorithm 1 step 2).
+* :class:`KeepAll` — keeps every state (DAgger).
+* :class:`EntropyFilter` — keeps states whose learner entropy exceeds a threshold (Deep Active
+  DAgger: the states where π_t took over).
+
+Each counts states seen and kept, per node (``"node_id"`` of the rows, 0 when absent), in
+shared-memory buffers: the copies held by collector workers update the same counters, and
+``ReplayBuffer.dumps`` saves them with the dataset. A batch that lacks the filter's key (such as
+the zero-filled start-up batch of multi-process collectors) passes unfiltered and uncounted,
+with a one-time warning; ``strict=True`` raises instead.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import Transform
+
+from collectors.schedules import DEFAULT_MAX_NODES, policy_entropy
+
+
+class WriteFilter(Transform):
+    """Base class: subclasses implement :meth:`keep_mask`.
+
+    Args:
+        max_nodes: number of per-node counter slots (node ids must be below it).
+        strict: raise on a batch without the filter's key instead of letting it through.
+    """
+
+    #: The key :meth:`keep_mask` needs; a batch without it passes (see module docstring).
+    needs_key: str | None = None
+
+    def __init__(self, max_nodes: int = DEFAULT_MAX_NODES, *, strict: bool = False):
+        super().__init__(in_keys=[], out_keys=[])
+        self.strict = bool(strict)
+        self._warned = False
+        self.register_buffer("seen", torch.zeros(int(max_nodes), dtype=torch.int64))
+        self.register_buffer("kept", torch.zeros(int(max_nodes), dtype=torch.int64))
+        self.share_memory_()
+
+    def share_memory_(self) -> "WriteFilter":
+        """Move the counters to shared memory (``ReplayBuffer.share`` calls this)."""
+        self.seen.share_memory_()
+        self.kept.share_memory_()
+        return self
+
+    def keep_mask(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """Bool mask over the rows of ``tensordict`` (1-D batch) of the states to keep."""
+        raise NotImplementedError
+
+    @property
+    def states_seen(self) -> int:
+        return int(self.seen.sum())
+
+    @property
+    def states_kept(self) -> int:
+        return int(self.kept.sum())
+
+    def _has_inputs(self, tensordict: TensorDictBase) -> bool:
+        if self.needs_key is None or self.needs_key in tensordict.keys():
+            return True
+        if self.strict:
+            raise KeyError(f"{type(self).__name__}: the batch has no {self.needs_key!r} entry; "
+                           "write it with collectors.MixturePolicy, or pass strict=False to let "
+                           "such batches through unfiltered.")
+        if not self._warned:
+            warnings.warn(f"{type(self).__name__}: a batch without {self.needs_key!r} was "
+                          "written unfiltered (expected only for a collector's start-up batch).",
+                          stacklevel=3)
+            self._warned = True
+        return False
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
+        if self.parent is not None:  # attached to an env: nothing to filter
+            return tensordict
+        if tensordict.batch_dims == 0:
+            tensordict = tensordict.unsqueeze(0)
+        tensordict = tensordict.reshape(-1)
+        if tensordict.numel() == 0 or not self._has_inputs(tensordict):
+            return tensordict
+        keep = self.keep_mask(tensordict).reshape(-1).to(torch.bool)
+        self._count(tensordict, keep)
+        if bool(keep.all()):
+            return tensordict
+        if not bool(keep.any()):
+            return None
+        return tensordict[keep]
+
+    def _count(self, tensordict: TensorDictBase, keep: torch.Tensor) -> None:
+        node = tensordict.get("node_id", None)
+        node = (torch.zeros_like(keep, dtype=torch.int64) if node is None
+                else node.reshape(-1).to(torch.int64))
+        if int(node.max()) >= self.seen.numel() or int(node.min()) < 0:
+            raise ValueError(f"node_id {int(node.max())} is outside the {self.seen.numel()} "
+                             "counter slots; build the filter with a larger max_nodes.")
+        # In place, so copies of this filter in worker processes update the shared counters.
+        self.seen.index_add_(0, node, torch.ones_like(node))
+        self.kept.index_add_(0, node, keep.to(torch.int64))
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict  # read path: identity
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return next_tensordict
+
+    def extra_repr(self) -> str:
+        return f"seen={self.states_seen}, kept={self.states_kept}"
+
+
+class DisagreementFilter(WriteFilter):
+    """Keeps states where the learner's argmax differs from π_t's label (MinDagger).
+
+    Uses ``"disagree"`` when present, else compares ``"learner_action"`` with
+    ``"expert_action"``. Args: see :class:`WriteFilter`.
+    """
+
+    needs_key = "learner_action"
+
+    def keep_mask(self, tensordict):
+        disagree = tensordict.get("disagree", None)
+        if disagree is not None:
+            return disagree
+        return tensordict.get("learner_action") != tensordict.get("expert_action")
+
+
+class KeepAll(WriteFilter):
+    """Keeps every state (DAgger), still counting them. Args: see :class:`WriteFilter`."""
+
+    def keep_mask(self, tensordict):
+        return torch.ones(tensordict.batch_size, dtype=torch.bool)
+
+
+class EntropyFilter(WriteFilter):
+    """Keeps states whose learner entropy H(π_n(s)) exceeds ``threshold`` (Deep Active DAgger).
+
+    Uses ``"entropy"`` when present, else computes it from ``"probs"``.
+
+    Args:
+        threshold: entropy threshold in nats (0.9 in seed 000 §5); use the same value as the
+            :class:`~collectors.schedules.DeepActiveSchedule` so that exactly the states where
+            π_t took over are kept.
+        max_nodes, strict: see :class:`WriteFilter`.
+    """
+
+    needs_key = "probs"
+
+    def __init__(self, threshold: float = 0.9, max_nodes: int = DEFAULT_MAX_NODES, *,
+                 strict: bool = False):
+        super().__init__(max_nodes, strict=strict)
+        self.threshold = float(threshold)
+
+    def keep_mask(self, tensordict):
+        entropy = tensordict.get("entropy", None)
+        if entropy is None:
+            entropy = policy_entropy(tensordict.get("probs"))
+        return entropy > self.threshold

@@ -1,0 +1,191 @@
+"""Schedules, the mixture policy and the write-path filters, on synthetic TensorDicts."""
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from collectors import (DaggerSchedule, DeepActiveSchedule, DisagreementFilter, EntropyFilter,
+                        ExpertSchedule, KeepAll, MinDaggerSchedule, MixturePolicy,
+                        algorithm_parts, make_schedule)
+from collectors.schedules import policy_entropy
+
+
+class PixelMeanNet(nn.Module):
+    """pixels (B, H, W, 3) uint8 -> 4 logits."""
+
+    def __init__(self):
+        super().__init__()
+        self.fc = nn.Linear(3, 4)
+
+    def forward(self, pixels):
+        return self.fc(pixels.float().mean((1, 2)) / 255.0)
+
+
+def states(n, seed=0, size=8):
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict(pixels=torch.randint(0, 256, (n, size, size, 3), generator=g,
+                                           dtype=torch.uint8),
+                      expert_action=torch.randint(0, 4, (n,), generator=g), batch_size=[n])
+
+
+# -- schedules ----------------------------------------------------------------------------
+def test_mindagger_alpha_is_0975_to_the_runs_finished_per_node():
+    schedule = MinDaggerSchedule()
+    alphas = [schedule.start_run(node=0) for _ in range(30)]
+    assert [t for t, _ in alphas] == list(range(30))
+    assert [a for _, a in alphas] == pytest.approx([0.975 ** t for t in range(30)])
+    assert schedule.start_run(node=1) == (0, 1.0)  # nodes count their own runs
+    assert schedule.runs_finished(0) == 30
+
+
+def test_dagger_beta_decays_after_each_trajectory():
+    schedule = DaggerSchedule()
+    betas = [schedule.start_run()[1] for _ in range(50)]
+    assert betas == pytest.approx([0.9 * 0.95 ** k for k in range(50)])
+    assert DaggerSchedule(beta0=0.5, gamma=0.8).value(3) == pytest.approx(0.5 * 0.8 ** 3)
+
+
+def test_expert_and_deep_active_gates():
+    probs = torch.tensor([[1.0, 0.0, 0.0, 0.0], [0.25] * 4, [0.7, 0.1, 0.1, 0.1],
+                          [0.4, 0.3, 0.2, 0.1]])
+    entropy = policy_entropy(probs)
+    assert entropy[0] == 0 and entropy[1] == pytest.approx(math.log(4))
+    gate = DeepActiveSchedule().expert_mask(0.0, probs)
+    assert gate.tolist() == (entropy > 0.9).tolist() == [False, True, True, True]
+    assert DeepActiveSchedule(threshold=1.2).expert_mask(0.0, probs).tolist() == [
+        False, True, False, True]
+    assert ExpertSchedule().expert_mask(ExpertSchedule().value(7), probs).all()
+
+
+def test_schedule_state_survives_checkpoint_restore():
+    schedule = MinDaggerSchedule()
+    for node in (0, 0, 0, 2):
+        schedule.start_run(node)
+    restored = MinDaggerSchedule()
+    restored.load_state_dict(schedule.state_dict())
+    assert restored.start_run(0) == (3, pytest.approx(0.975 ** 3))
+    assert restored.runs_finished(2) == 1
+    with pytest.raises(ValueError, match="dagger"):
+        DaggerSchedule().load_state_dict(schedule.state_dict())
+    with pytest.raises(ValueError, match="max_nodes"):
+        MinDaggerSchedule(max_nodes=2).start_run(node=5)
+    with pytest.raises(ValueError, match="Unknown schedule"):
+        make_schedule("dqn")
+
+
+# -- mixture policy -----------------------------------------------------------------------
+def test_policy_writes_its_keys_for_single_and_batched_states():
+    policy = MixturePolicy(PixelMeanNet(), MinDaggerSchedule(), speed=True)
+    single = policy(states(1)[0])
+    assert single["action"].shape == () and single["logits"].shape == (4,)
+    assert single["speed"].shape == (1,) and single["expert_used"].dtype == torch.bool
+    batch = policy(states(16))
+    assert batch["probs"].shape == (16, 4)
+    assert torch.equal(batch["learner_action"], batch["logits"].argmax(-1))
+    assert torch.equal(batch["disagree"], batch["learner_action"] != batch["expert_action"])
+    executed = batch["probs"].gather(-1, batch["action"].unsqueeze(-1))
+    assert torch.allclose(batch["speed"], executed)
+    with pytest.raises(KeyError, match="expert_action"):
+        policy(TensorDict(pixels=states(2)["pixels"], batch_size=[2]))
+
+
+def test_policy_executes_expert_or_learner_by_schedule():
+    data = states(64)
+    expert = MixturePolicy(PixelMeanNet(), ExpertSchedule())(data.clone())
+    assert torch.equal(expert["action"], expert["expert_action"]) and expert["expert_used"].all()
+    learner = MixturePolicy(PixelMeanNet(), DaggerSchedule(beta0=0.0))(data.clone())
+    assert torch.equal(learner["action"], learner["learner_action"])
+    assert not learner["expert_used"].any()
+
+
+def test_alpha_mixture_is_drawn_per_step_from_a_seeded_generator():
+    data = states(4000)
+    masks = [MixturePolicy(PixelMeanNet(), DaggerSchedule(beta0=0.3, gamma=1.0), seed=s)(
+        data.clone())["expert_used"] for s in (7, 7, 8)]
+    assert torch.equal(masks[0], masks[1]) and not torch.equal(masks[0], masks[2])
+    assert abs(masks[0].float().mean().item() - 0.3) < 0.04
+    used = masks[0]
+    out = MixturePolicy(PixelMeanNet(), DaggerSchedule(beta0=0.3, gamma=1.0), seed=7)(data)
+    assert torch.equal(out["action"][used], out["expert_action"][used])
+    assert torch.equal(out["action"][~used], out["learner_action"][~used])
+
+
+def test_weights_are_refreshed_only_at_the_start_of_a_run():
+    learner = PixelMeanNet()
+    policy = MixturePolicy(learner, MinDaggerSchedule())
+    step = states(1)[0]
+    step.set("is_init", torch.tensor([True]))
+    step.set("policy_version", torch.tensor(3))
+    first = policy(step.clone())
+    assert first["episode_id"] == 0 and first["acting_version"] == 3
+    with torch.no_grad():
+        learner.fc.bias.add_(10.0 * torch.arange(4.0))
+    step.set("is_init", torch.tensor([False]))
+    mid_run = policy(step.clone())
+    assert torch.equal(mid_run["logits"], first["logits"])  # same weights during the run
+    step.set("is_init", torch.tensor([True]))
+    step.set("policy_version", torch.tensor(4))
+    next_run = policy(step.clone())
+    assert not torch.allclose(next_run["logits"], first["logits"])
+    assert next_run["episode_id"] == 1 and next_run["acting_version"] == 4
+    assert policy.current_alpha == pytest.approx(0.975)
+
+
+# -- filters ------------------------------------------------------------------------------
+def known_batch():
+    batch = states(8)
+    batch["expert_action"] = torch.tensor([0, 1, 2, 3, 0, 1, 2, 3])
+    batch["learner_action"] = torch.tensor([0, 0, 2, 2, 0, 1, 1, 3])
+    batch["disagree"] = batch["learner_action"] != batch["expert_action"]
+    batch["probs"] = torch.tensor([[0.97, 0.01, 0.01, 0.01], [0.25] * 4] * 4)
+    batch["entropy"] = policy_entropy(batch["probs"])
+    batch["node_id"] = torch.tensor([0, 0, 0, 0, 1, 1, 1, 1])
+    return batch
+
+
+def test_disagreement_filter_keeps_exactly_the_disagreeing_rows():
+    batch, keep = known_batch(), DisagreementFilter()
+    out = keep.inv(batch)
+    assert out.batch_size == (3,)
+    assert torch.equal(out["pixels"], batch["pixels"][[1, 3, 6]])
+    assert keep.seen[:2].tolist() == [4, 4] and keep.kept[:2].tolist() == [2, 1]
+    batch.del_("disagree")  # falls back to comparing the actions
+    assert torch.equal(DisagreementFilter().inv(batch)["expert_action"], torch.tensor([1, 3, 2]))
+
+
+def test_keep_all_keeps_all_and_entropy_filter_keeps_rows_above_threshold():
+    batch = known_batch()
+    keep_all = KeepAll()
+    assert torch.equal(keep_all.inv(batch)["pixels"], batch["pixels"])
+    assert keep_all.states_seen == keep_all.states_kept == 8
+    entropy = EntropyFilter(threshold=0.9)
+    out = entropy.inv(batch)
+    assert torch.equal(out["pixels"], batch["pixels"][1::2])
+    assert (out["entropy"] > 0.9).all() and entropy.states_kept == 4
+    batch.del_("entropy")
+    assert EntropyFilter(threshold=0.9).inv(batch).batch_size == (4,)
+
+
+def test_filters_let_a_batch_without_their_key_through_and_drop_empty_results():
+    fake = states(3)  # like the collectors' start-up batch: no learner outputs
+    with pytest.warns(UserWarning, match="unfiltered"):
+        assert DisagreementFilter().inv(fake).batch_size == (3,)
+    with pytest.raises(KeyError, match="learner_action"):
+        DisagreementFilter(strict=True).inv(fake)
+    agree = known_batch()[[0, 2]]
+    keep = DisagreementFilter()
+    assert keep.inv(agree) is None and keep.states_seen == 2 and keep.states_kept == 0
+    assert keep.forward(agree) is agree  # the read path is the identity
+
+
+def test_algorithm_parts_pair_schedules_with_filters():
+    pairs = {name: algorithm_parts(name) for name in
+             ("mindagger", "expert_mindagger", "dagger", "deep_active_dagger")}
+    assert isinstance(pairs["mindagger"][1], DisagreementFilter)
+    assert isinstance(pairs["expert_mindagger"][0], ExpertSchedule)
+    assert isinstance(pairs["dagger"][1], KeepAll)
+    schedule, entropy = algorithm_parts("deep_active_dagger", threshold=1.1)
+    assert entropy.threshold == schedule.threshold == 1.1

@@ -1,0 +1,85 @@
+"""The central dataset: stored schema, write-path filtering, reopening from the run directory."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from collectors import DisagreementFilter, KeepAll, make_dataset, save_dataset, write_filter_of
+from collectors.dataset import stored_bytes_per_state
+
+SIZE = (12, 16)
+
+
+def rollout_rows(n, seed=0):
+    """Rows as a collector writes them: observation, policy outputs, next, ids."""
+    g = torch.Generator().manual_seed(seed)
+    pixels = torch.randint(0, 256, (n, *SIZE, 3), generator=g, dtype=torch.uint8)
+    expert = torch.randint(0, 4, (n,), generator=g)
+    learner = torch.randint(0, 4, (n,), generator=g)
+    return TensorDict({
+        "pixels": pixels, "depth": torch.rand(n, *SIZE, generator=g), "expert_action": expert,
+        "learner_action": learner, "disagree": learner != expert, "node_id": torch.ones(n).long(),
+        "episode_id": torch.arange(n) // 5, "layout_id": torch.full((n,), 7),
+        "acting_version": torch.full((n,), 2), "policy_version": torch.full((n,), 3),
+        "next": {"pixels": pixels.flip(0), "policy_version": torch.full((n,), 3),
+                 "reward": torch.zeros(n, 1)}}, batch_size=[n])
+
+
+def test_only_the_disagreeing_rows_are_stored_with_the_imitation_schema(tmp_path):
+    rows = rollout_rows(40)
+    buffer = make_dataset(tmp_path, SIZE, write_filter=DisagreementFilter(), capacity=100)
+    buffer.extend(rows)
+    kept = rows[rows["disagree"]]
+    assert len(buffer) == len(kept) == write_filter_of(buffer).states_kept
+    stored = buffer[: len(buffer)]
+    assert set(stored.keys(True, True)) == {
+        "pixels", "expert_action", "node_id", "episode_id", "layout_id", "policy_version",
+        ("next", "policy_version")}  # no next observation, no depth unless asked
+    assert torch.equal(stored["pixels"], kept["pixels"])
+    assert torch.equal(stored["expert_action"], kept["expert_action"])
+    assert (stored["policy_version"] == 2).all()  # the acting weights' version
+    assert (stored["node_id"] == 1).all() and (stored["layout_id"] == 7).all()
+    raw = SIZE[0] * SIZE[1] * 3 + 8  # one uint8 frame + an int64 label
+    assert stored_bytes_per_state(buffer) <= 1.1 * raw + 48  # + five int64 ids (tiny frame)
+
+
+def test_depth_is_stored_on_request(tmp_path):
+    buffer = make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50, depth=True)
+    rows = rollout_rows(10)
+    buffer.extend(rows)
+    assert torch.equal(buffer[:10]["depth"], rows["depth"])
+
+
+def test_reopening_the_directory_restores_states_counts_and_samples(tmp_path):
+    buffer = make_dataset(tmp_path, SIZE, write_filter=DisagreementFilter(), capacity=200,
+                          seed=5)
+    for seed in range(3):
+        buffer.extend(rollout_rows(30, seed))
+    save_dataset(buffer)
+    reopened = make_dataset(tmp_path, SIZE, write_filter=DisagreementFilter(), capacity=200,
+                            seed=5)
+    assert len(reopened) == len(buffer) > 0
+    assert write_filter_of(reopened).states_seen == 90
+    assert write_filter_of(reopened).states_kept == len(buffer)
+    again = make_dataset(tmp_path, SIZE, write_filter=DisagreementFilter(), capacity=200, seed=5)
+    first, second = reopened.sample(16), again.sample(16)
+    assert (first == second).all()
+    assert (buffer[: len(buffer)] == reopened[: len(reopened)]).all()
+    reopened.extend(rollout_rows(30, 9))  # writes continue after the restored cursor
+    assert len(reopened) > len(buffer)
+    assert (reopened[: len(buffer)] == buffer[: len(buffer)]).all()
+
+
+def test_bad_input_is_refused_with_the_fix(tmp_path):
+    buffer = make_dataset(tmp_path, SIZE, capacity=10)
+    small = rollout_rows(3)
+    small.set("pixels", torch.zeros(3, 4, 4, 3, dtype=torch.uint8))
+    with pytest.raises(ValueError, match="image_size"):
+        buffer.extend(small)
+    save_dataset(buffer)
+    with pytest.raises(ValueError, match="same image_size"):
+        make_dataset(tmp_path, (8, 8), capacity=10)
+    with pytest.raises(ValueError, match="capacity"):
+        make_dataset(tmp_path, SIZE, capacity=11)
+    with pytest.raises(ValueError, match=r"\(H, W\)"):
+        make_dataset(tmp_path / "other", (0, 3))
