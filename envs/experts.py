@@ -90,13 +90,17 @@ class CellPolicy:
         self.fields = fields or compute_fields(layout)
         self.turn_threshold = turn_threshold
         self._targets = self.fields.demo_target if kind == "demo" else self.fields.geodesic_target
+        rows = layout.shape[0]
+        self._target_xy = np.stack([(self._targets[..., 1] + 0.5) * cell_size,
+                                    (rows - self._targets[..., 0] - 0.5) * cell_size], axis=-1)
 
     def target_cell(self, position) -> Cell:
         rows, cols = self.layout.shape
         return tuple(int(v) for v in self._targets[cell_of(position, rows, cols, self.cell_size)])
 
     def __call__(self, position, heading: float) -> int:
-        target = cell_centre(self.target_cell(position), self.layout.shape[0], self.cell_size)
+        rows, cols = self.layout.shape
+        target = self._target_xy[cell_of(position, rows, cols, self.cell_size)]
         return steer(position, float(heading), target, self.turn_threshold)
 
 
@@ -107,5 +111,6 @@ def geodesic_distance(fields: Fields, layout: Layout, position, cell_size: float
     nxt = tuple(fields.geodesic_target[cell])
     if fields.geodesic_cells[nxt] < 0:  # walled-off pocket: straight-line distance instead
         return float(np.linalg.norm(cell_centre(layout.goal, rows, cell_size) - position))
-    hop = np.linalg.norm(cell_centre(nxt, rows, cell_size) - np.asarray(position))
+    x, y = cell_centre(nxt, rows, cell_size)
+    hop = math.hypot(x - float(position[0]), y - float(position[1]))
     return float(hop + cell_size * fields.geodesic_cells[nxt])

@@ -1,0 +1,125 @@
+"""World benchmarks (issue "Maze worlds"): step vs render-only rate, reset time, depth cost,
+and the training policy's success on every layout of every course suite.
+
+Run with ``make bench`` (or ``.venv/bin/python benchmarks/bench_envs.py [--quick]``). The
+rate figures pin this process and llvmpipe to one core, as the targets ask.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import statistics
+import time
+
+os.environ.setdefault("LP_NUM_THREADS", "1")  # llvmpipe: one render thread (before GL loads)
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402,F401  (chooses the GL backend)
+from envs.core import NavConfig, NavTask  # noqa: E402
+
+
+def _replay(task, poses, depth: bool) -> float:
+    """Seconds spent rendering ``poses`` (qpos arrays) alone; the physics state is restored."""
+    physics = task.maze.physics
+    data, saved = physics.data, (physics.data.qpos.copy(), physics.data.qvel.copy())
+    spent = 0.0
+    for qpos in poses:
+        data.qpos[:] = qpos
+        mujoco.mj_kinematics(physics.model.ptr, data.ptr)
+        tick = time.perf_counter()
+        task.maze.render(depth=depth)
+        spent += time.perf_counter() - tick
+    data.qpos[:], data.qvel[:] = saved
+    mujoco.mj_forward(physics.model.ptr, data.ptr)
+    return spent
+
+
+def step_vs_render(steps: int, block: int = 25) -> dict:
+    """Env steps/s over ``steps`` random actions, against rendering the very same views alone.
+
+    Work alternates in blocks of ``block`` env steps followed by the render-only replay of the
+    poses those steps produced (same compiled scene, same views), so both figures see the same
+    machine load; RGB-only replays are timed the same way.
+    """
+    task = NavTask(NavConfig(suite="course-train", image_size=(120, 160), depth=True), seed=0)
+    task.reset()
+    actions = iter(np.random.default_rng(0).integers(0, 4, size=steps))
+    env_time = render_time = rgb_time = 0.0
+    done_steps = 0
+    while done_steps < steps:
+        poses, ended = [], False
+        tick = time.perf_counter()
+        for action in itertools.islice(actions, block):
+            _, _, terminated, truncated, _ = task.step(int(action))
+            poses.append(task.maze.physics.data.qpos.copy())
+            if terminated or truncated:
+                ended = True
+                break
+        env_time += time.perf_counter() - tick
+        done_steps += len(poses)
+        render_time += _replay(task, poses, depth=True)
+        rgb_time += _replay(task, poses, depth=False)
+        if ended:
+            tick = time.perf_counter()
+            task.reset()
+            env_time += time.perf_counter() - tick
+    env_rate, render_rate, rgb_rate = (done_steps / t for t in (env_time, render_time, rgb_time))
+    return {"env steps/s (120x160 RGB+depth, resets included)": env_rate,
+            "render-only /s (same scene and views, RGB+depth)": render_rate,
+            "ratio env/render (target >= 0.85)": env_rate / render_rate,
+            "RGB-only renders/s (same views)": rgb_rate,
+            "RGB+depth cost / RGB cost (target <= 1.2)": rgb_rate / render_rate}
+
+
+def reset_median(resets: int) -> dict:
+    task = NavTask(NavConfig(suite="course-train", image_size=(120, 160), textures="random"),
+                   seed=0)
+    times = []
+    for _ in range(resets):
+        start = time.perf_counter()
+        task.reset()
+        times.append(time.perf_counter() - start)
+    return {"reset, new layout + random textures, median ms (target <= 20)":
+            1000 * statistics.median(times)}
+
+
+def success(suite: str, textures: str) -> float:
+    task = NavTask(NavConfig(suite=suite, textures=textures, depth=False, image_size=(32, 32)),
+                   seed=0)
+    wins = 0
+    for index in range(len(task.layouts)):
+        task.config.layout = index
+        obs = task.reset()
+        while True:
+            obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
+            if terminated or truncated:
+                break
+        wins += info["success"]
+    return wins / len(task.layouts)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="short timings, fewer resets")
+    args = parser.parse_args()
+    try:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    except (AttributeError, OSError):
+        print("(could not pin to one core)")
+    rows = {**step_vs_render(500 if args.quick else 3000), **reset_median(20 if args.quick else 200)}
+    for suite in ("course-train", "course-test"):
+        for textures in ("static", "random"):
+            rows[f"pi_t success, {suite}, {textures} textures (all layouts; target >= 0.95)"] = \
+                success(suite, textures)
+    width = max(len(k) for k in rows)
+    print(f"{'figure':<{width}}  value")
+    for key, value in rows.items():
+        print(f"{key:<{width}}  {value:,.3f}")
+
+
+if __name__ == "__main__":
+    main()
