@@ -7,11 +7,13 @@ Public API:
   :class:`DeepActiveSchedule`, :func:`make_schedule`;
 * write-path filters — :class:`DisagreementFilter`, :class:`KeepAll`, :class:`EntropyFilter`;
 * the dataset — :func:`make_dataset`, :func:`save_dataset`, :class:`ImitationRecord`;
+* agent nodes — :class:`AgentNodes` / :func:`make_agent_nodes`, :class:`AgentNodeError`;
 * :func:`algorithm_parts` — the (schedule, filter) pair of each algorithm of seed 000 §5.
 """
 
 from collectors.dataset import ImitationRecord, make_dataset, save_dataset, write_filter_of
 from collectors.filters import DisagreementFilter, EntropyFilter, KeepAll, WriteFilter
+from collectors.nodes import AgentNodeError, AgentNodes, make_agent_nodes, node_seeds
 from collectors.policy import MixturePolicy
 from collectors.schedules import (DaggerSchedule, DeepActiveSchedule, ExpertSchedule,
                                   MinDaggerSchedule, Schedule, make_schedule)
@@ -34,8 +36,8 @@ def algorithm_parts(name: str, **schedule_kwargs) -> tuple[Schedule, WriteFilter
     return schedule, cls(max_nodes=schedule.max_nodes)
 
 
-__all__ = ["DaggerSchedule", "DeepActiveSchedule",
+__all__ = ["AgentNodeError", "AgentNodes", "DaggerSchedule", "DeepActiveSchedule",
            "DisagreementFilter", "EntropyFilter", "ExpertSchedule", "ImitationRecord", "KeepAll",
            "MinDaggerSchedule", "MixturePolicy", "Schedule", "WriteFilter", "algorithm_parts",
-           "make_dataset", "make_schedule", "save_dataset",
+           "make_agent_nodes", "make_dataset", "make_schedule", "node_seeds", "save_dataset",
            "write_filter_of"]

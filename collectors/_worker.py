@@ -1,0 +1,153 @@
+"""Pieces that run inside agent-node worker processes: env wrapping, status and error reports.
+
+Each node keeps two small files under ``<run_dir>/nodes/``:
+
+* ``node-<i>.status.json`` — rewritten at every reset: node, env seed, episode, layout id;
+* ``node-<i>.error.json`` — written once if the worker raises: the traceback plus the status.
+
+The main process (:class:`collectors.nodes.AgentNodes`) watches them; files survive a worker
+that dies without Python getting a chance to report (then only the status is known).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import Unbounded
+from torchrl.envs import EnvBase
+from torchrl.envs.transforms import InitTracker, Transform
+
+#: Set in each worker by :class:`WorkerInit`; read by :class:`ReportingCollector`.
+_WORKER = {"status_dir": None}
+
+GL_THREAD_VARIABLES = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                       "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def status_path(status_dir: str | Path, node: int) -> Path:
+    return Path(status_dir) / f"node-{node}.status.json"
+
+
+def error_path(status_dir: str | Path, node: int) -> Path:
+    return Path(status_dir) / f"node-{node}.error.json"
+
+
+def read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def write_json(path: Path, payload: dict) -> None:
+    """Write atomically (rename), so a reader never sees half a file."""
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(payload))
+    os.replace(tmp, path)
+
+
+class WorkerInit:
+    """Runs first in each worker: caps renderer/BLAS threads and records the status dir.
+
+    Args:
+        status_dir: where the node's status and error files go.
+        threads: threads per worker for Mesa llvmpipe (``LP_NUM_THREADS``), OpenMP and BLAS,
+            so N software renderers do not fight over the cores. A variable the user already
+            set is kept.
+    """
+
+    def __init__(self, status_dir: str | Path, threads: int = 1):
+        self.status_dir, self.threads = str(status_dir), int(threads)
+
+    def __call__(self) -> None:
+        for name in GL_THREAD_VARIABLES:
+            os.environ.setdefault(name, str(self.threads))
+        torch.set_num_threads(self.threads)
+        _WORKER["status_dir"] = self.status_dir
+
+
+class NodeStamp(Transform):
+    """Stamps ``"node_id"`` on every state and records the node's status at each reset.
+
+    Args:
+        node: the node id.
+        seed: the env seed of this node (reported with failures).
+        status_dir: where ``node-<node>.status.json`` is written (``None``: no file).
+    """
+
+    def __init__(self, node: int, seed: int, status_dir: str | Path | None = None):
+        super().__init__(in_keys=[], out_keys=["node_id"])
+        self.node, self.seed = int(node), int(seed)
+        self.status_dir = None if status_dir is None else str(status_dir)
+        self.episodes = 0
+
+    def _stamp(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set("node_id", torch.full(tensordict.batch_size, self.node, dtype=torch.int64))
+        return tensordict
+
+    def _step(self, tensordict, next_tensordict):
+        return self._stamp(next_tensordict)
+
+    def _reset(self, tensordict, tensordict_reset):
+        layout = tensordict_reset.get("layout_id", None)
+        self.episodes += 1
+        if self.status_dir is not None:
+            write_json(status_path(self.status_dir, self.node), {
+                "node": self.node, "seed": self.seed, "episode": self.episodes - 1,
+                "layout_id": None if layout is None else int(layout.reshape(-1)[0]),
+                "pid": os.getpid(), "time": time.time()})
+        return self._stamp(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        observation_spec["node_id"] = Unbounded(shape=observation_spec.shape, dtype=torch.int64,
+                                                device=observation_spec.device)
+        return observation_spec
+
+
+class NodeEnvFactory:
+    """Builds one node's env: ``env_factory(seed=seed)`` + ``InitTracker`` + :class:`NodeStamp`.
+
+    Args:
+        env_factory: callable returning a TorchRL ``EnvBase``; called with ``seed=<int>``.
+        node: node id.
+        seed: env seed of this node.
+        status_dir: see :class:`NodeStamp`.
+    """
+
+    def __init__(self, env_factory, node: int, seed: int, status_dir: str | Path | None = None):
+        self.env_factory, self.node, self.seed = env_factory, int(node), int(seed)
+        self.status_dir = status_dir
+
+    def __call__(self) -> EnvBase:
+        env = self.env_factory(seed=self.seed)
+        if not isinstance(env, EnvBase):
+            raise TypeError(f"env_factory must return a TorchRL EnvBase, got {type(env).__name__}.")
+        env = env.append_transform(InitTracker())
+        return env.append_transform(NodeStamp(self.node, self.seed, self.status_dir))
+
+
+class ReportingCollector(Collector):
+    """The workers' inner collector: writes the traceback of any error before re-raising."""
+
+    def __iter__(self):
+        try:
+            yield from super().__iter__()
+        except Exception as err:
+            self._report(err)
+            raise
+
+    def _report(self, err: Exception) -> None:
+        status_dir, node = _WORKER["status_dir"], self.worker_idx
+        if status_dir is None or node is None:
+            return
+        write_json(error_path(status_dir, node), {
+            "node": node, "exception": f"{type(err).__name__}: {err}",
+            "traceback": traceback.format_exc(), "status": read_json(status_path(status_dir, node)),
+            "pid": os.getpid(), "time": time.time()})

@@ -1,0 +1,103 @@
+"""Agent nodes: 2 worker processes on the real maze env (32x32, 2-second runs) on 2 CPUs."""
+
+import functools
+import os
+
+import pytest
+import torch
+from torch import nn
+from torchrl.envs.transforms import Transform
+
+import envs
+from collectors import (AgentNodeError, AgentNodes, MixturePolicy, algorithm_parts,
+                        make_dataset, node_seeds, write_filter_of)
+
+SIZE = (32, 32)
+ENV = functools.partial(envs.make_env, image_size=SIZE, depth=False, time_limit=2.0)
+
+
+class PixelMeanNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.fc = nn.Linear(3, 4)
+
+    def forward(self, pixels):
+        return self.fc(pixels.float().mean((1, 2)) / 255.0)
+
+
+class FailAtStep(Transform):
+    """Test fault: raise (or die without a traceback) at the ``step``-th env step."""
+
+    def __init__(self, step, hard=False):
+        super().__init__()
+        self.step, self.hard, self.count = step, hard, 0
+
+    def _step(self, tensordict, next_tensordict):
+        self.count += 1
+        if self.count >= self.step:
+            if self.hard:
+                os._exit(3)
+            raise RuntimeError("injected failure")
+        return next_tensordict
+
+
+def faulty_env(seed, faulty_seed, hard):
+    env = ENV(seed=seed)
+    return env.append_transform(FailAtStep(60, hard)) if seed == faulty_seed else env
+
+
+def build(tmp_path, env_factory=ENV, algorithm="mindagger"):
+    schedule, write_filter = algorithm_parts(algorithm)
+    dataset = make_dataset(tmp_path, SIZE, write_filter=write_filter, capacity=20_000)
+    policy = MixturePolicy(PixelMeanNet(), schedule, seed=1)
+    return AgentNodes(env_factory, policy, dataset, num_nodes=2, seed=3), dataset
+
+
+def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
+    nodes, dataset = build(tmp_path)
+    try:
+        nodes.start()
+        nodes.wait_until(lambda: len(dataset) >= 40, timeout=60)
+        for _ in range(3):
+            nodes.update_policy_weights_()
+        nodes.wait_until(lambda: min(nodes.stats()["runs"]) >= 8, timeout=60)
+        stored = dataset[: len(dataset)]
+        write_filter = write_filter_of(dataset)
+    finally:
+        nodes.shutdown()
+    assert not any(proc.is_alive() for proc in nodes.collector.procs)
+    assert set(stored["node_id"].tolist()) == {0, 1}
+    assert len(dataset) == write_filter.states_kept <= write_filter.states_seen
+    versions = stored["policy_version"]
+    assert versions.min() >= 0 and versions.max() <= nodes.policy_version == 3
+    assert versions.max() >= 1  # runs begun after a push act with the new weights
+    assert (stored[("next", "policy_version")] >= versions).all()
+    assert len(set(stored["layout_id"].tolist())) > 1  # a random layout per run
+    reopened = make_dataset(tmp_path, SIZE, capacity=20_000)  # shutdown saved the dataset
+    assert len(reopened) == len(dataset)
+
+
+@pytest.mark.parametrize("hard", [False, True], ids=["raises", "dies"])
+def test_a_failing_node_is_reported_and_written_states_are_kept(tmp_path, hard):
+    env_factory = functools.partial(faulty_env, faulty_seed=node_seeds(3, 2)[1], hard=hard)
+    nodes, dataset = build(tmp_path, env_factory, algorithm="dagger")
+    try:
+        nodes.start()
+        with pytest.raises(AgentNodeError) as failure:
+            nodes.wait_until(lambda: False, timeout=10)  # the issue's reporting deadline
+        kept = write_filter_of(dataset).states_kept
+        assert len(dataset) == kept > 0  # every state written before the failure is there
+    finally:
+        nodes.shutdown()
+    error = failure.value
+    assert error.node == 1 and error.status["seed"] == nodes.seeds[1]
+    assert isinstance(error.status["layout_id"], int)
+    assert f"layout {error.status['layout_id']}" in str(error)
+    if hard:
+        assert "exit code 3" in str(error)
+    else:
+        assert "injected failure" in str(error)
+        assert "test_collectors_nodes.py" in error.worker_traceback  # the worker's own frames
+    with pytest.raises(AgentNodeError):
+        nodes.check()  # the failure stays reported
+    assert len(make_dataset(tmp_path, SIZE, capacity=20_000)) >= kept
