@@ -12,7 +12,7 @@ from envs.experts import cell_centre, cell_of
 from envs.layout import APPLE, GOAL, WALL, Layout
 from envs.render import Camera
 from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TILE_KINDS,
-                        WALL_HEIGHT, Capacity, Motion, build_physics)
+                        TOP_DOWN_MAX, WALL_HEIGHT, Capacity, Motion, build_physics)
 
 _RGB_ROLE = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
 _HIDDEN_Z = -5.0
@@ -158,6 +158,9 @@ class Maze:
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
         """A top-down RGB picture of the whole world (agent included)."""
-        if self._top is None:
+        if not 8 <= size <= TOP_DOWN_MAX:
+            raise ValueError(f"top-down size {size} must be within 8..{TOP_DOWN_MAX} pixels")
+        if self._top is None or self._top_size != size:
+            self._top_size = size
             self._top = Camera(self.physics, "top_down", size, size, hidden_groups=(HIDDEN_GROUP,))
         return self._top.render(False)[0]

@@ -29,6 +29,7 @@ AGENT_RADIUS = 0.2
 AGENT_Z = 0.3
 HIDDEN_GROUP = 5      # geom group never rendered (unused pool geoms)
 AGENT_GROUP = 1       # the agent's own body: drawn top-down, not in its own eyes
+TOP_DOWN_MAX = 640    # largest top-down picture (off-screen buffer side, pixels)
 TILE_KINDS = {LAVA: "lava", WATER: "water", BRIDGE: "bridge", ICE: "ice", MUD: "mud"}
 #: Per floor kind: (traction = actuator gain scale, dry friction in newtons).
 FLOOR_DYNAMICS = {"floor": (1.0, 0.5), "ice": (0.12, 0.0), "mud": (1.0, 12.0), "bridge": (1.0, 0.5)}
@@ -90,8 +91,8 @@ def add_arena(root: mjcf.RootElement, capacity: Capacity, wall_textures, floor_t
     vis.map.znear, vis.map.zfar = 0.03 / extent, 4.0
     vis.headlight.ambient, vis.headlight.diffuse = (0.45, 0.45, 0.45), (0.35, 0.35, 0.35)
     vis.headlight.specular = (0, 0, 0)
-    getattr(vis, "global").offwidth = max(width, 320)
-    getattr(vis, "global").offheight = max(height, 320)
+    getattr(vis, "global").offwidth = max(width, TOP_DOWN_MAX)
+    getattr(vis, "global").offheight = max(height, TOP_DOWN_MAX)
     asset = root.asset
     asset.add("texture", name="sky", type="skybox", builtin="gradient", width=64, height=64,
               rgb1=(0.55, 0.72, 0.95), rgb2=(0.9, 0.93, 1.0))

@@ -146,3 +146,14 @@ def test_training_policy_solves_a_sample_of_each_suite(suite, layouts, textures)
 
 def test_geodesic_expert_solves_courses():
     assert success_rate("course-test", "static", [1, 3, 5], expert="geodesic") == 1.0
+
+
+def test_show_writes_the_pictures(tmp_path):
+    from envs import show
+
+    show.main(["course-test/0", "--out", str(tmp_path)])
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["course-test-000-frames.png", "course-test-000-map.png",
+                     "course-test-000-world.png"]
+    with pytest.raises(ValueError, match="SUITE/INDEX"):
+        show.resolve("nonsense")
