@@ -19,7 +19,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402,F401  (chooses the GL backend)
-from envs.core import NavConfig, NavTask  # noqa: E402
+from envs.core import NavConfig, NavTask, expert_success  # noqa: E402
 
 
 #: CPU time of this process (all its threads, llvmpipe's included): robust to other load on
@@ -98,16 +98,7 @@ def reset_median(resets: int) -> dict:
 def success(suite: str, textures: str) -> float:
     task = NavTask(NavConfig(suite=suite, textures=textures, depth=False, image_size=(32, 32)),
                    seed=0)
-    wins = 0
-    for index in range(len(task.layouts)):
-        task.config.layout = index
-        obs = task.reset()
-        while True:
-            obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
-            if terminated or truncated:
-                break
-        wins += info["success"]
-    return wins / len(task.layouts)
+    return expert_success(task)
 
 
 def main() -> None:

@@ -210,3 +210,20 @@ class NavTask:
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
         return self.maze.render_top_down(size)
+
+
+def expert_success(task: NavTask, layouts=None) -> float:
+    """Fraction of ``layouts`` (indices; default all) on which ``expert_action`` alone succeeds."""
+    indices = range(len(task.layouts)) if layouts is None else list(layouts)
+    fixed, wins = task.config.layout, 0
+    try:
+        for index in indices:
+            task.config.layout = index
+            obs, done, info = task.reset(), False, {}
+            while not done:
+                obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
+                done = terminated or truncated
+            wins += bool(info["success"])
+    finally:
+        task.config.layout = fixed
+    return wins / len(indices)

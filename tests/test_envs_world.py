@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from envs.core import NavConfig, NavTask
+from envs.core import NavConfig, NavTask, expert_success
 from envs.experts import FORWARD, TURN_LEFT
 from envs.suites import load_suite
 from envs.world import Capacity
@@ -44,24 +44,25 @@ def test_goal_block_is_visible_and_red_when_facing_it():
     assert not red[:, :10].any()  # nothing else is red
 
 
-def test_goal_ends_episode_with_success_and_reward():
-    world = task(CORRIDOR)
+def drive_forward(layout, steps=40):
+    """Drive straight on until the episode terminates; return the last (reward, info)."""
+    world = task(layout)
     world.reset()
-    for _ in range(40):
-        _, reward, terminated, truncated, info = world.step(FORWARD)
+    for _ in range(steps):
+        _, reward, terminated, _, info = world.step(FORWARD)
         if terminated:
-            break
-    assert terminated and info["success"] and not info["death"] and reward >= 10.0
+            return reward, info
+    raise AssertionError("the episode did not terminate")
+
+
+def test_goal_ends_episode_with_success_and_reward():
+    reward, info = drive_forward(CORRIDOR)
+    assert info["success"] and not info["death"] and reward >= 10.0
 
 
 def test_hazard_terminates_with_the_death_flag():
-    world = task(HAZARD)
-    world.reset()
-    for _ in range(40):
-        _, reward, terminated, _, info = world.step(FORWARD)
-        if terminated:
-            break
-    assert terminated and info["death"] and not info["success"] and reward == -10.0
+    reward, info = drive_forward(HAZARD)
+    assert info["death"] and not info["success"] and reward == -10.0
 
 
 def test_time_limit_truncates():
@@ -125,16 +126,7 @@ def test_crop_keeps_the_bottom_half():
 def success_rate(suite, textures, layouts, expert="demo"):
     world = NavTask(NavConfig(suite=suite, textures=textures, depth=False, image_size=(16, 16),
                               expert=expert), seed=1)
-    wins = 0
-    for index in layouts:
-        world.config.layout = index
-        obs = world.reset()
-        while True:
-            obs, _, terminated, truncated, info = world.step(int(obs["expert_action"]))
-            if terminated or truncated:
-                break
-        wins += info["success"]
-    return wins / len(layouts)
+    return expert_success(world, layouts)
 
 
 @pytest.mark.parametrize("suite, layouts", [("course-train", range(0, 20, 4)),
