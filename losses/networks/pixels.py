@@ -58,7 +58,8 @@ def pixels_to_nchw(
         frames = frames.float().div_(255.0)
     elif not frames.is_floating_point():
         raise TypeError(f"pixels must be uint8 or floating point, got {pixels.dtype}.")
-    return frames, batch_shape
+    # contiguous NCHW: on CPU, convolutions over channels-last strides measured ~7x slower
+    return frames.contiguous(), batch_shape
 
 
 def restore_batch(x: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
