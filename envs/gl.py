@@ -30,7 +30,11 @@ def select_backend() -> str:
         else:
             raise RuntimeError(f"No off-screen OpenGL library (EGL or OSMesa) was found: {FIX}.")
         os.environ["MUJOCO_GL"] = chosen
-    if chosen in ("egl", "osmesa"):
+    libraries = dict(_CANDIDATES).get(chosen)
+    if libraries and not any(ctypes.util.find_library(lib) for lib in libraries):
+        raise RuntimeError(f"MUJOCO_GL={chosen} but its library ({'/'.join(libraries)}) is not "
+                           f"installed: {FIX}.")
+    if libraries:
         os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
     return chosen
 

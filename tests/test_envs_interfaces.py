@@ -1,5 +1,6 @@
 """Gymnasium and TorchRL interfaces, determinism across processes, GL backend choice."""
 
+import ctypes.util
 import json
 import os
 import subprocess
@@ -84,9 +85,22 @@ def test_same_seed_same_layouts_textures_and_frames_across_processes():
 BACKEND = "import os, envs; print(os.environ['MUJOCO_GL'])"
 
 
-def test_gl_backend_honours_user_choice_and_defaults_to_egl():
+def backend(extra):
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
-    run = lambda extra: subprocess.run([sys.executable, "-c", BACKEND], capture_output=True,
-                                       text=True, env={**env, **extra}, check=True).stdout.strip()
-    assert run({}) == "egl"
-    assert run({"MUJOCO_GL": "osmesa"}) == "osmesa"
+    return subprocess.run([sys.executable, "-c", BACKEND], capture_output=True, text=True,
+                          env={**env, **extra})
+
+
+def test_gl_backend_defaults_to_egl_and_honours_the_user():
+    assert backend({}).stdout.strip() == "egl"
+    assert backend({"MUJOCO_GL": "egl"}).stdout.strip() == "egl"
+
+
+def test_gl_backend_without_its_library_gets_a_one_line_fix():
+    result = backend({"MUJOCO_GL": "osmesa"})
+    if ctypes.util.find_library("OSMesa"):
+        assert result.stdout.strip() == "osmesa"
+    else:
+        last = result.stderr.strip().splitlines()[-1]
+        assert result.returncode != 0
+        assert "MUJOCO_GL=osmesa" in last and "apt-get install" in last
