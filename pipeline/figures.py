@@ -1,0 +1,212 @@
+"""A run's ``metrics.csv`` and the figures drawn from it (seed 000 Figures 5, 6 and 8).
+
+``metrics.csv`` is a wide CSV, one row per evaluation, written only through
+:func:`write_metrics_row`. Columns used here: ``agent_runs``, ``dataset_size``,
+``learner_updates``, ``wall_seconds``, ``success``, ``distance``, ``accuracy``,
+``episode_length``, ``spl``; others are kept and ignored. A further evaluation of the same
+metric (e.g. random textures) goes in columns named ``<metric>_<suffix>`` (``success_random``,
+``distance_random``, ...): each becomes its own curve, with a legend.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import numbers
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.plot import Series, canvas, draw_panel, save_png, text
+
+#: Columns every training run's metrics.csv holds.
+REQUIRED = ("agent_runs", "dataset_size", "learner_updates", "wall_seconds", "success",
+            "distance", "accuracy", "episode_length", "spl")
+#: The figure panels, top to bottom: (metric, title, y-axis label, fixed y limits).
+PANELS = (("success", "Success rate", "success", (0.0, 1.0)),
+          ("distance", "Distance to goal at episode end", "metres", None),
+          ("accuracy", "Decision accuracy vs the training policy", "accuracy", (0.0, 1.0)))
+#: x-axis columns and their labels.
+X_LABELS = {"agent_runs": "agent runs", "dataset_size": "states in the dataset",
+            "learner_updates": "learner updates", "wall_seconds": "wall-clock seconds"}
+#: File names :func:`draw_run_figures` writes, per x-axis column.
+FIGURE_FILES = {"agent_runs": "figure-runs.png", "dataset_size": "figure-states.png"}
+WIDTH, PANEL_HEIGHT, HEADER = 760, 250, 34
+
+
+# -- metrics.csv ---------------------------------------------------------------------------
+def _cell(key: str, value) -> str:
+    if hasattr(value, "item") and getattr(value, "ndim", 0) == 0:
+        value = value.item()  # numpy scalars, 0-d tensors
+    if isinstance(value, (bool, numbers.Integral)):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    if isinstance(value, str) and not any(ch in value for ch in ",\n\r\""):
+        return value
+    raise TypeError(f"metrics column {key!r}: {value!r} is not a number or a plain string "
+                    "(no commas, quotes or newlines); log one scalar per column")
+
+
+def write_metrics_row(path, row: dict) -> None:
+    """Append ``row`` to the CSV at ``path``; the first row writes the header (its key order).
+
+    Every later row must have exactly the header's keys (any order): a row with missing or
+    extra keys is refused with ``ValueError`` (write NaN for a metric not measured). Values
+    are numbers (Python, numpy or 0-d tensors) or plain strings. One line is appended and
+    the file closed per call, so a killed process leaves every finished row readable.
+    """
+    if not isinstance(row, dict) or not row:
+        raise ValueError("a metrics row must be a non-empty dict of column -> value")
+    path = Path(path)
+    header = _header(path)
+    if header is None:
+        header = [str(k) for k in row]
+    elif set(header) != set(row):
+        missing, extra = sorted(set(header) - set(row)), sorted(set(row) - set(header))
+        raise ValueError(f"metrics row does not match the header of {path}: missing "
+                         f"{missing}, unexpected {extra}; log the same columns on every row "
+                         "(NaN for a metric not measured), or start a new file")
+    cells = [_cell(k, row[k]) for k in header]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists() or path.stat().st_size == 0
+    with path.open("a", newline="") as f:
+        f.write((",".join(header) + "\n" if new else "") + ",".join(cells) + "\n")
+
+
+def _header(path: Path) -> list[str] | None:
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    with path.open(newline="") as f:
+        return next(csv.reader(f))
+
+
+def _column(values: list[str]):
+    try:
+        return np.array([float(v) if v.strip() else math.nan for v in values], dtype=float)
+    except ValueError:
+        return np.array(values, dtype=object)
+
+
+def read_metrics(path) -> dict[str, np.ndarray]:
+    """Columns of a metrics CSV: float arrays (empty cells are NaN), strings where not numeric.
+
+    A last line cut short (a killed writer) is dropped.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no metrics file at {path}; a run writes runs/<dir>/metrics.csv "
+                                "at its first evaluation")
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return {}
+    header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
+    return {name: _column([r[i] for r in body]) for i, name in enumerate(header)}
+
+
+def _need(metrics: dict, columns, source) -> None:
+    missing = [c for c in columns if c not in metrics]
+    if missing:
+        raise ValueError(f"{source}: metrics lack the column(s) {missing}; metrics.csv must hold "
+                         f"at least {list(REQUIRED)}")
+
+
+def curves(metrics: dict, metric: str, x: str) -> list[Series]:
+    """The curves of ``metric`` against column ``x``: ``metric`` and every ``metric_<suffix>``."""
+    names = [metric] + sorted(c for c in metrics if c.startswith(metric + "_"))
+    return [Series(name, metrics[x], metrics[name]) for name in names
+            if name in metrics and metrics[name].dtype != object]
+
+
+# -- figures -------------------------------------------------------------------------------
+def draw_run_figure(metrics: dict, out_png, x: str = "agent_runs", title: str = "") -> Path:
+    """Success / distance / accuracy (three stacked panels) against column ``x``; a PNG.
+
+    ``metrics`` is :func:`read_metrics`'s dict; ``x`` one of :data:`X_LABELS`.
+    """
+    if x not in X_LABELS:
+        raise ValueError(f"x={x!r} is not an x-axis column; use one of {sorted(X_LABELS)}")
+    _need(metrics, [x] + [p[0] for p in PANELS], out_png)
+    image = canvas(WIDTH, HEADER + PANEL_HEIGHT * len(PANELS))
+    text(image, title or f"Held-out evaluation vs {X_LABELS[x]}", (WIDTH / 2, 24), scale=0.6,
+         anchor="centre", thickness=2)
+    for i, (metric, name, ylabel, ylim) in enumerate(PANELS):
+        draw_panel(image, (0, HEADER + i * PANEL_HEIGHT, WIDTH, PANEL_HEIGHT),
+                   curves(metrics, metric, x), title=name, xlabel=X_LABELS[x], ylabel=ylabel,
+                   ylim=ylim if ylim else _from_zero(metrics, metric))
+    return save_png(out_png, image)
+
+
+def _from_zero(metrics: dict, metric: str) -> tuple[float, float]:
+    values = np.concatenate([s.y for s in curves(metrics, metric, metric)] or [np.zeros(0)])
+    top = float(np.nanmax(values)) if np.isfinite(values).any() else 1.0
+    return 0.0, max(top * 1.05, 1e-6) if top > 0 else 1.0
+
+
+def draw_run_figures(metrics_csv, out_dir=None, title: str = "") -> list[Path]:
+    """Redraw a run's figures from its metrics.csv into ``out_dir`` (default: its folder).
+
+    Writes ``figure-runs.png`` (vs agent runs, seed 000 Figures 5/6) and ``figure-states.png``
+    (vs states in the dataset, Figure 8); returns their paths. ``title`` defaults to the
+    run folder's name.
+    """
+    metrics_csv = Path(metrics_csv)
+    out = Path(out_dir) if out_dir is not None else metrics_csv.parent
+    metrics = read_metrics(metrics_csv)
+    _need(metrics, REQUIRED, metrics_csv)
+    name = title or metrics_csv.parent.name
+    return [draw_run_figure(metrics, out / file, x, f"{name}: held-out evaluation vs "
+                            f"{X_LABELS[x]}") for x, file in FIGURE_FILES.items()]
+
+
+def draw_comparison(runs: dict, out_png, x: str = "dataset_size", metric: str = "success",
+                    title: str = "") -> Path:
+    """One curve per algorithm: ``metric`` (default success) vs ``x`` (default states collected).
+
+    ``runs`` maps a name (legend label) to the path of its metrics.csv.
+    """
+    if not runs:
+        raise ValueError("draw_comparison needs at least one {name: metrics.csv path}")
+    if x not in X_LABELS:
+        raise ValueError(f"x={x!r} is not an x-axis column; use one of {sorted(X_LABELS)}")
+    series = []
+    for name, path in runs.items():
+        metrics = read_metrics(path)
+        _need(metrics, [x, metric], path)
+        series.append(Series(str(name), metrics[x], metrics[metric]))
+    panel = next((p for p in PANELS if p[0] == metric), (metric, metric, metric, None))
+    height = 420
+    image = canvas(WIDTH, height)
+    draw_panel(image, (0, 0, WIDTH, height), series, xlabel=X_LABELS[x], ylabel=panel[2],
+               title=title or f"{panel[1]} vs {X_LABELS[x]}", ylim=panel[3])
+    return save_png(out_png, image)
+
+
+def _final(metrics: dict, column: str) -> float:
+    values = metrics.get(column, np.zeros(0))
+    return float(values[-1]) if len(values) and values.dtype != object else math.nan
+
+
+def _fmt(value: float, kind: str) -> str:
+    if not math.isfinite(value):
+        return "n/a"
+    return {"rate": f"{100 * value:.1f} %", "metres": f"{value:.2f}",
+            "count": f"{int(round(value))}"}[kind]
+
+
+def comparison_table(runs: dict) -> str:
+    """Markdown table: each algorithm's final success, distance, accuracy and states collected.
+
+    ``runs`` maps a name to the path of its metrics.csv; "final" is the last row (the end of
+    the run's budget). A run without rows shows ``n/a``.
+    """
+    lines = ["| algorithm | success | distance (m) | accuracy | states collected | agent runs |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for name, path in runs.items():
+        m = read_metrics(path)
+        cells = [_fmt(_final(m, "success"), "rate"), _fmt(_final(m, "distance"), "metres"),
+                 _fmt(_final(m, "accuracy"), "rate"), _fmt(_final(m, "dataset_size"), "count"),
+                 _fmt(_final(m, "agent_runs"), "count")]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

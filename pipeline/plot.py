@@ -1,0 +1,152 @@
+"""Line charts drawn with OpenCV and numpy (no matplotlib): panels with axes, ticks, legend.
+
+:func:`draw_panel` draws one chart into a box of an RGB canvas; :mod:`pipeline.figures`
+stacks panels into the run's figures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+#: Curve colours (RGB), in order of the series.
+PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (127, 127, 127))
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+BLACK, GRID = (0, 0, 0), (225, 225, 225)
+MARGIN_LEFT, MARGIN_BOTTOM, MARGIN_TOP, MARGIN_RIGHT = 78, 50, 30, 16
+
+
+@dataclass
+class Series:
+    """One curve: ``x`` and ``y`` (NaN points are skipped), a legend ``label``."""
+
+    label: str
+    x: np.ndarray
+    y: np.ndarray
+
+
+def canvas(width: int, height: int) -> np.ndarray:
+    """A white RGB canvas."""
+    return np.full((height, width, 3), 255, np.uint8)
+
+
+def save_png(path, image: np.ndarray) -> Path:
+    """Write an RGB image as PNG (folder created); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.ascontiguousarray(image[..., ::-1])):
+        raise OSError(f"could not write {path}")
+    return path
+
+
+def text(image, string: str, origin, scale=0.45, colour=BLACK, thickness=1, anchor="left"):
+    """Put ``string`` with its baseline at ``origin``; ``anchor`` left, centre or right."""
+    (w, _), _ = cv2.getTextSize(string, FONT, scale, thickness)
+    x = origin[0] - {"left": 0, "centre": w // 2, "right": w}[anchor]
+    cv2.putText(image, string, (int(x), int(origin[1])), FONT, scale, colour, thickness,
+                cv2.LINE_AA)
+
+
+def vertical_text(image, string: str, centre, scale=0.45) -> None:
+    """Put ``string`` rotated 90 degrees (reading upwards) centred on ``centre``."""
+    (w, h), base = cv2.getTextSize(string, FONT, scale, 1)
+    strip = np.full((h + base + 4, w + 4, 3), 255, np.uint8)
+    text(strip, string, (2, h + 2), scale)
+    strip = np.rot90(strip)
+    top, left = int(centre[1] - strip.shape[0] / 2), int(centre[0] - strip.shape[1] / 2)
+    top, left = max(top, 0), max(left, 0)
+    region = image[top:top + strip.shape[0], left:left + strip.shape[1]]
+    np.minimum(region, strip[:region.shape[0], :region.shape[1]], out=region)
+
+
+def nice_ticks(lo: float, hi: float, target: int = 5) -> list[float]:
+    """Round tick values (1, 2, 2.5, 5 x 10^k steps) covering [lo, hi], about ``target``."""
+    if not hi > lo:
+        lo, hi = lo - 1.0, hi + 1.0
+    raw = (hi - lo) / max(1, target)
+    power = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * power for m in (1, 2, 2.5, 5, 10) if m * power >= raw)
+    first = math.ceil(lo / step - 1e-9) * step
+    return [round(first + i * step, 12) for i in range(int((hi - first) / step + 1e-9) + 1)]
+
+
+def tick_label(value: float) -> str:
+    """Short tick text: 0.25, 40, 12k, 1.5M."""
+    for threshold, size, suffix in ((1e6, 1e6, "M"), (1e4, 1e3, "k")):
+        if abs(value) >= threshold:
+            return f"{value / size:g}{suffix}"
+    return f"{value:g}"
+
+
+def _limits(values: list[np.ndarray], given) -> tuple[float, float]:
+    if given is not None:
+        return float(given[0]), float(given[1])
+    finite = np.concatenate([v[np.isfinite(v)] for v in values] or [np.zeros(0)])
+    if finite.size == 0:
+        return 0.0, 1.0
+    lo, hi = float(finite.min()), float(finite.max())
+    return (lo - 1.0, hi + 1.0) if hi == lo else (lo, hi)
+
+
+def legend_width(series: list[Series], scale=0.45) -> int:
+    """Pixels a legend column needs (0 for a single curve: no legend)."""
+    if len(series) < 2:
+        return 0
+    return 44 + max(cv2.getTextSize(s.label, FONT, scale, 1)[0][0] for s in series)
+
+
+def draw_panel(image, box, series: list[Series], *, title: str, xlabel: str, ylabel: str,
+               ylim=None, xlim=None) -> None:
+    """Draw a line chart into ``box`` = (left, top, width, height) of ``image``.
+
+    Args:
+        series: the curves; with more than one, a legend is drawn to the right of the plot.
+        title, xlabel, ylabel: texts above, below and left of the plot area.
+        ylim, xlim: fixed (low, high) axis limits; default: the data's range.
+    """
+    left, top, width, height = box
+    x0, y0 = left + MARGIN_LEFT, top + MARGIN_TOP
+    x1 = left + width - MARGIN_RIGHT - legend_width(series)
+    y1 = top + height - MARGIN_BOTTOM
+    xlo, xhi = _limits([s.x for s in series], xlim)
+    ylo, yhi = _limits([s.y for s in series], ylim)
+    px = lambda v: x0 + (v - xlo) / (xhi - xlo) * (x1 - x0)
+    py = lambda v: y1 - (v - ylo) / (yhi - ylo) * (y1 - y0)
+    for v in (t for t in nice_ticks(xlo, xhi) if xlo <= t <= xhi):
+        cv2.line(image, (int(px(v)), y0), (int(px(v)), y1), GRID, 1)
+        text(image, tick_label(v), (px(v), y1 + 18), anchor="centre")
+    for v in (t for t in nice_ticks(ylo, yhi) if ylo <= t <= yhi):
+        cv2.line(image, (x0, int(py(v))), (x1, int(py(v))), GRID, 1)
+        text(image, tick_label(v), (x0 - 6, py(v) + 5), anchor="right")
+    cv2.rectangle(image, (x0, y0), (x1, y1), BLACK, 1)
+    text(image, title, ((x0 + x1) / 2, top + 20), scale=0.55, anchor="centre")
+    text(image, xlabel, ((x0 + x1) / 2, y1 + 40), anchor="centre")
+    vertical_text(image, ylabel, (left + 14, (y0 + y1) / 2))
+    for i, s in enumerate(series):
+        _curve(image, s, PALETTE[i % len(PALETTE)], px, py)
+    if len(series) > 1:
+        _legend(image, series, (x1 + 12, y0 + 6))
+
+
+def _curve(image, s: Series, colour, px, py) -> None:
+    x, y = np.asarray(s.x, float), np.asarray(s.y, float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    points = np.stack([px(x[keep]), py(y[keep])], axis=1) if keep.any() else np.zeros((0, 2))
+    if len(points) > 1:
+        line = np.round(points * 16).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(image, [line], False, colour, 2, cv2.LINE_AA, shift=4)
+    for p in points:
+        cv2.circle(image, (int(round(p[0])), int(round(p[1]))), 3, colour, -1, cv2.LINE_AA)
+
+
+def _legend(image, series: list[Series], origin) -> None:
+    x, y = origin
+    for i, s in enumerate(series):
+        colour = PALETTE[i % len(PALETTE)]
+        cv2.line(image, (x, y + 20 * i), (x + 24, y + 20 * i), colour, 2, cv2.LINE_AA)
+        text(image, s.label, (x + 30, y + 20 * i + 5))
