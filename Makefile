@@ -5,6 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 ALGO ?= mindagger
 ARGS ?=
+RESUME ?=
 
 .PHONY: setup test bench train show clean
 
@@ -25,7 +26,7 @@ bench: $(STAMP)
 	@set -e; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b; done
 
 train: $(STAMP)
-	$(PY) -m pipeline train --algo $(ALGO) $(ARGS)
+	$(PY) -m pipeline train --algo $(ALGO) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
 
 show: $(STAMP)
 	$(PY) -m envs.show $(LAYOUT)

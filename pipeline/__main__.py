@@ -1,23 +1,41 @@
-"""``python -m pipeline train --algo NAME``: the training CLI (issue 5 builds it)."""
+"""``python -m pipeline train --algo NAME [key=value ...] [--resume RUN_DIR]``."""
 
 import argparse
 import sys
 
-ALGOS = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc", "dqn", "ppo", "a3c")
+from pipeline.config import IMITATION_ALGOS, ConfigError, help_text, make_config, parse_overrides
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m pipeline")
+    sub = parser.add_subparsers(dest="command", required=True)
+    train = sub.add_parser("train", help="train an agent", epilog="options (key=value):\n"
+                           + help_text(), formatter_class=argparse.RawDescriptionHelpFormatter)
+    train.add_argument("--algo", choices=IMITATION_ALGOS, default="mindagger",
+                       help="algorithm preset")
+    train.add_argument("--resume", default="", help="run directory to continue")
+    train.add_argument("options", nargs="*", help="key=value overrides (see below)")
+    return parser
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m pipeline")
-    sub = parser.add_subparsers(dest="command", required=True)
-    train = sub.add_parser("train", help="train an agent")
-    train.add_argument("--algo", choices=ALGOS, default="mindagger", help="algorithm preset")
-    train.add_argument("options", nargs="*", help="key=value overrides")
-    args = parser.parse_args(argv)
-    print(f"training ALGO={args.algo} is not built yet: the training pipeline is the open issue "
-          "'make train ALGO=mindagger and the DAgger family'. Available now: the worlds "
-          "(envs), agent nodes and dataset (collectors), losses and networks (losses).",
-          file=sys.stderr)
-    return 2
+    args = build_parser().parse_args(argv)
+    try:
+        overrides = parse_overrides(args.options)
+        from pipeline.rundir import RunDir
+        if args.resume:
+            run = RunDir.open(args.resume, overrides)
+        else:
+            run = RunDir.create(make_config(args.algo, overrides))
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from pipeline.imitation import ImitationTrainer
+    print(f"run directory: {run.path}", file=sys.stderr)
+    result = ImitationTrainer(run).train()
+    print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                   for k, v in result.items()))
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,98 @@
+"""Smoke tests of the imitation pipeline: one per preset, resume, kill -9, bad options."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from pipeline.__main__ import main
+from pipeline.config import IMITATION_ALGOS, ConfigError, make_config
+from pipeline.imitation import ImitationTrainer
+from pipeline.rundir import RunDir
+
+TINY = {"image_size": "16,32", "nodes": "2", "batch_size": "16", "min_dataset": "16",
+        "updates_per_push": "5", "eval_layouts": "1", "eval_every_minutes": "10",
+        "progress": "false", "minutes": "0"}
+
+
+def tiny_run(tmp_path, algo, **extra):
+    config = make_config(algo, {**TINY, "runs_dir": str(tmp_path), "run_name": algo,
+                                "learner_updates": "20", **extra})
+    return RunDir.create(config)
+
+
+@pytest.mark.parametrize("algo", IMITATION_ALGOS)
+def test_preset_trains_evaluates_writes_artefacts_and_resumes(tmp_path, algo):
+    run = tiny_run(tmp_path, algo)
+    first = ImitationTrainer(run).train()
+    assert 0.0 <= first["success"] <= 1.0 and first["learner_updates"] == 20
+    for name in ("config.json", "metrics.csv", "checkpoints/last.pt", "dataset/storage"):
+        assert (run.path / name).exists(), name
+    assert list((run.path / "videos").glob("*.mp4")) and list((run.path / "figures").glob("*.png"))
+    assert json.loads((run.path / "config.json").read_text())["algo"] == algo
+    size = torch.load(run.checkpoint_path, weights_only=False)["dataset_size"]
+    assert size > 0
+
+    resumed = RunDir.open(run.path, {"learner_updates": "30"})
+    second = ImitationTrainer(resumed).train()
+    assert second["learner_updates"] == 30 and second["dataset_size"] >= size
+    assert second["agent_runs"] >= first["agent_runs"]
+    assert len(run.metrics_csv.read_text().strip().splitlines()) == 3  # header + 2 evaluations
+
+
+def test_killed_run_resumes_with_its_dataset(tmp_path):
+    args = [f"{k}={v}" for k, v in {**TINY, "runs_dir": str(tmp_path), "run_name": "k",
+                                     "minutes": "5", "eval_every_minutes": "0.05"}.items()]
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "train", "--algo", "dagger", *args],
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    checkpoint = tmp_path / "k" / "checkpoints" / "last.pt"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not _has_states(checkpoint):
+            assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+            time.sleep(0.5)
+        time.sleep(1.0)  # kill mid-run, past the first checkpoint
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    held = torch.load(checkpoint, weights_only=False)
+    run = RunDir.open(tmp_path / "k", {"minutes": "0", "learner_updates":
+                                       str(held["counters"]["learner_updates"] + 10)})
+    trainer = ImitationTrainer(run)
+    assert len(trainer.dataset) >= held["dataset_size"] > 0
+    result = trainer.train()
+    assert result["learner_updates"] == held["counters"]["learner_updates"] + 10
+
+
+def _has_states(checkpoint: Path) -> bool:
+    try:
+        return torch.load(checkpoint, weights_only=False)["dataset_size"] > 0
+    except (FileNotFoundError, EOFError, RuntimeError):
+        return False
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["batchsize=3"], "unknown option 'batchsize'"),
+    (["batch_size=many"], "batch_size='many': expected int"),
+    (["textures=shiny"], "textures='shiny'"),
+    (["minutes"], "not key=value"),
+])
+def test_bad_options_fail_before_any_work(tmp_path, capsys, args, fragment):
+    assert main(["train", "--algo", "mindagger", f"runs_dir={tmp_path}", *args]) == 2
+    assert fragment in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def test_resume_refuses_to_change_the_data(tmp_path):
+    run = tiny_run(tmp_path, "mindagger")
+    with pytest.raises(ConfigError, match="image_size"):
+        RunDir.open(run.path, {"image_size": "32,32"})
+    with pytest.raises(ConfigError, match="no config.json"):
+        RunDir.open(tmp_path / "nowhere")
