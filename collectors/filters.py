@@ -10,7 +10,8 @@ They run on ``ReplayBuffer.extend`` (TorchRL's inverse path, like ``PolicyAgeFil
 * :class:`EntropyFilter` — keeps states whose learner entropy exceeds a threshold (Deep Active
   DAgger: the states where π_t took over).
 
-Each counts states seen and kept, per node (``"node_id"`` of the rows, 0 when absent), in
+Each counts states seen and kept, per node (``"node_id"`` of the rows; rows without one, or
+with -1, count on slot 0), in
 shared-memory buffers: the copies held by collector workers update the same counters, and
 ``ReplayBuffer.dumps`` saves them with the dataset. A batch that lacks the filter's key (such as
 the zero-filled start-up batch of multi-process collectors) passes unfiltered and uncounted,
@@ -98,8 +99,8 @@ class WriteFilter(Transform):
     def _count(self, tensordict: TensorDictBase, keep: torch.Tensor) -> None:
         node = tensordict.get("node_id", None)
         node = (torch.zeros_like(keep, dtype=torch.int64) if node is None
-                else node.reshape(-1).to(torch.int64))
-        if int(node.max()) >= self.seen.numel() or int(node.min()) < 0:
+                else node.reshape(-1).to(torch.int64).clamp_min(0))  # -1 (unknown) -> slot 0
+        if int(node.max()) >= self.seen.numel():
             raise ValueError(f"node_id {int(node.max())} is outside the {self.seen.numel()} "
                              "counter slots; build the filter with a larger max_nodes.")
         # In place, so copies of this filter in worker processes update the shared counters.

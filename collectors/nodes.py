@@ -98,20 +98,42 @@ class AgentNodes:
         self._failure: AgentNodeError | None = None
         self._closed = False
         self._version = 0
-        self.collector = MultiAsyncCollector(
-            [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
-             for i, s in enumerate(self.seeds)],
-            policy, frames_per_batch=frames_per_batch, total_frames=-1,
-            max_frames_per_traj=max_steps_per_run, replay_buffer=dataset, trajs_per_batch=1,
-            track_policy_version=True, compact_obs=True,
-            init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
-            collector_class=_worker.ReportingCollector,
-            weight_sync_schemes={"policy": SharedMemWeightSyncScheme()},
-            auto_register_policy_transforms=False, **collector_kwargs)
+        self.collector = self._make_collector(env_factory, frames_per_batch, max_steps_per_run,
+                                              worker_threads, collector_kwargs)
         self._stop, self._poll_lock = threading.Event(), threading.Lock()
         self._watchdog = threading.Thread(target=self._watch, args=(watchdog_interval,),
                                           name="agent-node-watchdog", daemon=True)
         self._watchdog.start()
+
+    def _make_collector(self, env_factory, frames_per_batch, max_steps_per_run, worker_threads,
+                        collector_kwargs) -> MultiAsyncCollector:
+        # A sampling generator set on the buffer (make_dataset(seed=...)) is held by its
+        # storage, sampler and writer, which torch fails to pickle into spawned workers
+        # ("unable to resize file"); workers never sample, so detach it while they start.
+        # ReplayBuffer has set_rng() but no getter, hence the private read.
+        rng = getattr(self.dataset, "_rng", None)
+        if rng is not None:
+            self.dataset.set_rng(None)
+        scheme = SharedMemWeightSyncScheme()
+        try:
+            return MultiAsyncCollector(
+                [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
+                 for i, s in enumerate(self.seeds)],
+                self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
+                max_frames_per_traj=max_steps_per_run, replay_buffer=self.dataset,
+                trajs_per_batch=1, track_policy_version=True, compact_obs=True,
+                init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
+                collector_class=_worker.ReportingCollector,
+                weight_sync_schemes={"policy": scheme},
+                auto_register_policy_transforms=False, **collector_kwargs)
+        except BaseException:
+            # Shut the scheme down now: left to the garbage collector at interpreter exit,
+            # torchrl 0.14.1's scheme starts a queue thread there and the process hangs.
+            scheme.shutdown()
+            raise
+        finally:
+            if rng is not None:
+                self.dataset.set_rng(rng)
 
     # -- construction helpers -------------------------------------------------------------
     @staticmethod

@@ -48,31 +48,37 @@ def faulty_env(seed, faulty_seed, hard):
 
 def build(tmp_path, env_factory=ENV, algorithm="mindagger"):
     schedule, write_filter = algorithm_parts(algorithm)
-    dataset = make_dataset(tmp_path, SIZE, write_filter=write_filter, capacity=20_000)
+    dataset = make_dataset(tmp_path, SIZE, write_filter=write_filter, capacity=20_000, seed=0)
     policy = MixturePolicy(PixelMeanNet(), schedule, seed=1)
     return AgentNodes(env_factory, policy, dataset, num_nodes=2, seed=3), dataset
 
 
+def newest_version(dataset):
+    return int(dataset[: len(dataset)]["policy_version"].max()) if len(dataset) else -1
+
+
 def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
-    nodes, dataset = build(tmp_path)
+    torch.manual_seed(0)
+    nodes, dataset = build(tmp_path, algorithm="dagger")
     try:
         nodes.start()
         nodes.wait_until(lambda: len(dataset) >= 40, timeout=60)
         for _ in range(3):
             nodes.update_policy_weights_()
-        nodes.wait_until(lambda: min(nodes.stats()["runs"]) >= 8, timeout=60)
+        # runs begun after the pushes act with (and are stamped by) the new weights
+        nodes.wait_until(lambda: newest_version(dataset) == 3, timeout=60)
         stored = dataset[: len(dataset)]
         write_filter = write_filter_of(dataset)
     finally:
         nodes.shutdown()
     assert not any(proc.is_alive() for proc in nodes.collector.procs)
     assert set(stored["node_id"].tolist()) == {0, 1}
-    assert len(dataset) == write_filter.states_kept <= write_filter.states_seen
+    assert len(dataset) == write_filter.states_kept == write_filter.states_seen  # KeepAll
     versions = stored["policy_version"]
-    assert versions.min() >= 0 and versions.max() <= nodes.policy_version == 3
-    assert versions.max() >= 1  # runs begun after a push act with the new weights
+    assert versions.min() == 0 and nodes.policy_version == 3
     assert (stored[("next", "policy_version")] >= versions).all()
     assert len(set(stored["layout_id"].tolist())) > 1  # a random layout per run
+    assert min(nodes.stats()["runs"]) >= 2
     reopened = make_dataset(tmp_path, SIZE, capacity=20_000)  # shutdown saved the dataset
     assert len(reopened) == len(dataset)
 
