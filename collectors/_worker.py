@@ -11,6 +11,7 @@ that dies without Python getting a chance to report (then only the status is kno
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -53,14 +54,31 @@ def write_json(path: Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
+@contextlib.contextmanager
+def child_environment(threads: int):
+    """Set the thread caps in ``os.environ`` while workers are spawned, then restore it.
+
+    Spawned workers inherit the parent's environment at start-up, before they import anything:
+    Mesa reads ``LP_NUM_THREADS`` when it loads, which happens while a worker unpickles its env
+    factory, too early for :class:`WorkerInit`. Variables the user set are kept.
+    """
+    added = [name for name in GL_THREAD_VARIABLES if name not in os.environ]
+    for name in added:
+        os.environ[name] = str(int(threads))
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
+
+
 class WorkerInit:
-    """Runs first in each worker: caps renderer/BLAS threads and records the status dir.
+    """Runs first in each worker: caps torch threads and records the status dir.
 
     Args:
         status_dir: where the node's status and error files go.
-        threads: threads per worker for Mesa llvmpipe (``LP_NUM_THREADS``), OpenMP and BLAS,
-            so N software renderers do not fight over the cores. A variable the user already
-            set is kept.
+        threads: torch threads per worker (the renderer/BLAS caps come from
+            :func:`child_environment`; set here too for anything loaded later).
     """
 
     def __init__(self, status_dir: str | Path, threads: int = 1):

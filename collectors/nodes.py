@@ -116,16 +116,9 @@ class AgentNodes:
             self.dataset.set_rng(None)
         scheme = SharedMemWeightSyncScheme()
         try:
-            return MultiAsyncCollector(
-                [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
-                 for i, s in enumerate(self.seeds)],
-                self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
-                max_frames_per_traj=max_steps_per_run, replay_buffer=self.dataset,
-                trajs_per_batch=1, track_policy_version=True, compact_obs=True,
-                init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
-                collector_class=_worker.ReportingCollector,
-                weight_sync_schemes={"policy": scheme},
-                auto_register_policy_transforms=False, **collector_kwargs)
+            with _worker.child_environment(worker_threads):
+                return self._spawn(env_factory, frames_per_batch, max_steps_per_run,
+                                   worker_threads, scheme, collector_kwargs)
         except BaseException:
             # Shut the scheme down now: left to the garbage collector at interpreter exit,
             # torchrl 0.14.1's scheme starts a queue thread there and the process hangs.
@@ -134,6 +127,18 @@ class AgentNodes:
         finally:
             if rng is not None:
                 self.dataset.set_rng(rng)
+
+    def _spawn(self, env_factory, frames_per_batch, max_steps_per_run, worker_threads, scheme,
+               collector_kwargs) -> MultiAsyncCollector:
+        return MultiAsyncCollector(
+            [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
+             for i, s in enumerate(self.seeds)],
+            self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
+            max_frames_per_traj=max_steps_per_run, replay_buffer=self.dataset,
+            trajs_per_batch=1, track_policy_version=True, compact_obs=True,
+            init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
+            collector_class=_worker.ReportingCollector, weight_sync_schemes={"policy": scheme},
+            auto_register_policy_transforms=False, **collector_kwargs)
 
     # -- construction helpers -------------------------------------------------------------
     @staticmethod

@@ -53,12 +53,19 @@ def build(tmp_path, env_factory=ENV, algorithm="mindagger"):
     return AgentNodes(env_factory, policy, dataset, num_nodes=2, seed=3), dataset
 
 
+def worker_environment(pid):
+    """The environment a worker process started with (Linux)."""
+    with open(f"/proc/{pid}/environ") as file:
+        return file.read().split("\0")
+
+
 def newest_version(dataset):
     return int(dataset[: len(dataset)]["policy_version"].max()) if len(dataset) else -1
 
 
 def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
     torch.manual_seed(0)
+    user_set = "LP_NUM_THREADS" in os.environ
     nodes, dataset = build(tmp_path, algorithm="dagger")
     try:
         nodes.start()
@@ -68,10 +75,14 @@ def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
         # runs begun after the pushes act with (and are stamped by) the new weights
         nodes.wait_until(lambda: newest_version(dataset) == 3, timeout=60)
         stored = dataset[: len(dataset)]
+        environments = [worker_environment(proc.pid) for proc in nodes.collector.procs]
         write_filter = write_filter_of(dataset)
     finally:
         nodes.shutdown()
     assert not any(proc.is_alive() for proc in nodes.collector.procs)
+    cap = os.environ.get("LP_NUM_THREADS", "1")  # a value the user set is kept
+    assert all(f"LP_NUM_THREADS={cap}" in environment for environment in environments)
+    assert ("LP_NUM_THREADS" in os.environ) == user_set  # the parent's environment is restored
     assert set(stored["node_id"].tolist()) == {0, 1}
     assert len(dataset) == write_filter.states_kept == write_filter.states_seen  # KeepAll
     versions = stored["policy_version"]
