@@ -27,6 +27,7 @@ multi-process collectors refuse an initialised storage without it when
 
 from __future__ import annotations
 
+import multiprocessing
 from pathlib import Path
 
 import torch
@@ -101,6 +102,33 @@ class ImitationRecord(Transform):
         return next_tensordict
 
 
+class ImitationBuffer(ReplayBuffer):
+    """A TorchRL ``ReplayBuffer`` whose reads never see a write in flight.
+
+    TorchRL 0.14.1's storage raises its length before it copies the rows in, so a learner
+    sampling while an agent node writes could draw rows that are not written yet (zero frames
+    labelled 0 in a fresh dataset). Here ``extend`` and the reads (``sample``, indexing) take
+    one multiprocess lock, shared with the workers' copies of the buffer.
+    Same arguments as ``ReplayBuffer``.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.read_write_lock = multiprocessing.get_context("spawn").Lock()
+
+    def extend(self, data, **kwargs):
+        with self.read_write_lock:
+            return super().extend(data, **kwargs)
+
+    def sample(self, *args, **kwargs):
+        with self.read_write_lock:
+            return super().sample(*args, **kwargs)
+
+    def __getitem__(self, index):
+        with self.read_write_lock:
+            return super().__getitem__(index)
+
+
 def make_dataset(root: str | Path, image_size: tuple[int, int], *,
                  write_filter: WriteFilter | None = None, capacity: int = 1_000_000,
                  depth: bool = False, batch_size: int | None = None,
@@ -118,7 +146,7 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
         seed: seed of the sampling generator (``None``: the global torch RNG).
 
     Returns:
-        A shared ``ReplayBuffer`` whose write path is ``Compose(ImitationRecord, filter)``.
+        A shared :class:`ImitationBuffer` (a TorchRL ``ReplayBuffer``) whose write path is ``Compose(ImitationRecord, filter)``.
         Reopening restores the states, the write cursor and the filter counters; the
         image size and depth flag must match the saved ones.
     """
@@ -128,8 +156,8 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
     generator = None if seed is None else torch.Generator().manual_seed(int(seed))
     storage = LazyMemmapStorage(int(capacity), scratch_dir=directory / "storage",
                                 existsok=True)
-    buffer = ReplayBuffer(storage=storage, transform=transform, batch_size=batch_size,
-                          generator=generator, shared=True)
+    buffer = ImitationBuffer(storage=storage, transform=transform, batch_size=batch_size,
+                             generator=generator, shared=True)
     if (directory / "buffer_metadata.json").exists():
         _check_schema(directory, image_size, depth, capacity)
         buffer.loads(directory)

@@ -1,5 +1,8 @@
 """The central dataset: stored schema, write-path filtering, reopening from the run directory."""
 
+import threading
+import time
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -83,3 +86,27 @@ def test_bad_input_is_refused_with_the_fix(tmp_path):
         make_dataset(tmp_path, SIZE, capacity=11)
     with pytest.raises(ValueError, match=r"\(H, W\)"):
         make_dataset(tmp_path / "other", (0, 3))
+
+
+class SlowKeepAll(KeepAll):
+    """A write filter that takes its time, to hold a write in flight."""
+
+    def keep_mask(self, tensordict):
+        time.sleep(0.5)
+        return super().keep_mask(tensordict)
+
+
+def test_a_sample_waits_for_the_write_in_flight(tmp_path):
+    buffer = make_dataset(tmp_path, SIZE, write_filter=SlowKeepAll(), capacity=100)
+    old = rollout_rows(10)
+    old["pixels"].zero_()
+    buffer.extend(old)
+    new = rollout_rows(10, seed=1)
+    new["pixels"].fill_(255)
+    writer = threading.Thread(target=buffer.extend, args=(new,))
+    writer.start()
+    time.sleep(0.1)  # the writer is inside extend (in its filter)
+    sample = buffer.sample(1000)
+    writer.join()
+    assert len(buffer) == 20
+    assert (sample["pixels"] == 255).any()  # the sample came after the write, whole
