@@ -6,12 +6,14 @@ Public API:
 * schedules — :class:`MinDaggerSchedule`, :class:`DaggerSchedule`, :class:`ExpertSchedule`,
   :class:`DeepActiveSchedule`, :func:`make_schedule`;
 * write-path filters — :class:`DisagreementFilter`, :class:`KeepAll`, :class:`EntropyFilter`;
-* the dataset — :func:`make_dataset`, :func:`save_dataset`, :class:`ImitationRecord`;
+* the dataset — :func:`make_dataset`, :func:`save_dataset`, :class:`ImitationBuffer`,
+  :class:`ImitationRecord`;
 * agent nodes — :class:`AgentNodes` / :func:`make_agent_nodes`, :class:`AgentNodeError`;
 * :func:`algorithm_parts` — the (schedule, filter) pair of each algorithm of seed 000 §5.
 """
 
-from collectors.dataset import ImitationRecord, make_dataset, save_dataset, write_filter_of
+from collectors.dataset import (ImitationBuffer, ImitationRecord, make_dataset, save_dataset,
+                                 write_filter_of)
 from collectors.filters import DisagreementFilter, EntropyFilter, KeepAll, WriteFilter
 from collectors.nodes import AgentNodeError, AgentNodes, make_agent_nodes, node_seeds
 from collectors.policy import MixturePolicy
@@ -37,7 +39,7 @@ def algorithm_parts(name: str, **schedule_kwargs) -> tuple[Schedule, WriteFilter
 
 
 __all__ = ["AgentNodeError", "AgentNodes", "DaggerSchedule", "DeepActiveSchedule",
-           "DisagreementFilter", "EntropyFilter", "ExpertSchedule", "ImitationRecord", "KeepAll",
+           "DisagreementFilter", "EntropyFilter", "ExpertSchedule", "ImitationBuffer", "ImitationRecord", "KeepAll",
            "MinDaggerSchedule", "MixturePolicy", "Schedule", "WriteFilter", "algorithm_parts",
            "make_agent_nodes", "make_dataset", "make_schedule", "node_seeds", "save_dataset",
            "write_filter_of"]

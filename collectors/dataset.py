@@ -74,6 +74,10 @@ class ImitationRecord(Transform):
         if tensordict is None or self.parent is not None:
             return tensordict
         tensordict = tensordict.reshape(-1) if tensordict.batch_dims else tensordict.unsqueeze(0)
+        missing_keys = [key for key in ("pixels", LABEL_KEY) if key not in tensordict.keys()]
+        if missing_keys:
+            raise KeyError(f"ImitationRecord: the rows have no {missing_keys} entry; write them "
+                           "from an env with pixels and π_t's 'expert_action' (envs.make_env).")
         pixels = tensordict.get("pixels")
         expected = (*self.image_size, 3)
         if pixels.dtype != torch.uint8 or tuple(pixels.shape[1:]) != expected:

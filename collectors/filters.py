@@ -37,8 +37,9 @@ class WriteFilter(Transform):
         strict: raise on a batch without the filter's key instead of letting it through.
     """
 
-    #: The key :meth:`keep_mask` needs; a batch without it passes (see module docstring).
-    needs_key: str | None = None
+    #: Keys :meth:`keep_mask` can work from (any one suffices); a batch with none of them
+    #: passes unfiltered (see the module docstring). Empty: no input needed.
+    needs_keys: tuple[str, ...] = ()
 
     def __init__(self, max_nodes: int = DEFAULT_MAX_NODES, *, strict: bool = False):
         super().__init__(in_keys=[], out_keys=[])
@@ -67,15 +68,17 @@ class WriteFilter(Transform):
         return int(self.kept.sum())
 
     def _has_inputs(self, tensordict: TensorDictBase) -> bool:
-        if self.needs_key is None or self.needs_key in tensordict.keys():
+        keys = tensordict.keys()
+        if not self.needs_keys or any(key in keys for key in self.needs_keys):
             return True
+        needed = " or ".join(repr(key) for key in self.needs_keys)
         if self.strict:
-            raise KeyError(f"{type(self).__name__}: the batch has no {self.needs_key!r} entry; "
-                           "write it with collectors.MixturePolicy, or pass strict=False to let "
-                           "such batches through unfiltered.")
+            raise KeyError(f"{type(self).__name__}: the batch has no {needed} entry; write it "
+                           "with collectors.MixturePolicy, or pass strict=False to let such "
+                           "batches through unfiltered.")
         if not self._warned:
-            warnings.warn(f"{type(self).__name__}: a batch without {self.needs_key!r} was "
-                          "written unfiltered (expected only for a collector's start-up batch).",
+            warnings.warn(f"{type(self).__name__}: a batch without {needed} was written "
+                          "unfiltered (expected only for a collector's start-up batch).",
                           stacklevel=3)
             self._warned = True
         return False
@@ -124,7 +127,7 @@ class DisagreementFilter(WriteFilter):
     ``"expert_action"``. Args: see :class:`WriteFilter`.
     """
 
-    needs_key = "learner_action"
+    needs_keys = ("disagree", "learner_action")
 
     def keep_mask(self, tensordict):
         disagree = tensordict.get("disagree", None)
@@ -152,7 +155,7 @@ class EntropyFilter(WriteFilter):
         max_nodes, strict: see :class:`WriteFilter`.
     """
 
-    needs_key = "probs"
+    needs_keys = ("entropy", "probs")
 
     def __init__(self, threshold: float = 0.9, max_nodes: int = DEFAULT_MAX_NODES, *,
                  strict: bool = False):

@@ -189,3 +189,18 @@ def test_algorithm_parts_pair_schedules_with_filters():
     assert isinstance(pairs["dagger"][1], KeepAll)
     schedule, entropy = algorithm_parts("deep_active_dagger", threshold=1.1)
     assert entropy.threshold == schedule.threshold == 1.1
+
+
+def test_a_tensordict_module_learner_such_as_the_seed000_policy_works():
+    from losses import make_seed000_policy
+
+    learner = make_seed000_policy(in_hw=(30, 40))
+    g = torch.Generator().manual_seed(0)
+    data = TensorDict(pixels=torch.randint(0, 256, (5, 30, 40, 3), generator=g, dtype=torch.uint8),
+                      expert_action=torch.randint(0, 4, (5,), generator=g), batch_size=[5])
+    out = MixturePolicy(learner, DaggerSchedule(beta0=0.0))(data)
+    learner.eval()
+    with torch.no_grad():
+        expected = learner(data.select("pixels").clone())["logits"]
+    assert torch.allclose(out["logits"], expected, atol=1e-6)
+    assert torch.equal(out["action"], expected.argmax(-1))
