@@ -45,6 +45,9 @@ class NavConfig:
     expert: str = "demo"
     """Which expert fills ``expert_action``: 'demo' (pi_t, follows the layout's single
     demonstration) or 'geodesic' (shortest path to the goal). Both are always observed too."""
+    expert_lookahead: int = 3
+    """How many cells ahead along its path the expert may aim when the straight line there is
+    clear of walls and hazards (1 = cell centre by cell centre)."""
     speed_action: bool = False
     """Accept a speed in [0, 1] with each action (seed 000 drives at the softmax probability)."""
     time_limit: float = 30.0
@@ -124,7 +127,8 @@ class NavTask:
         maze = self.maze
         maze.load(layout, int(rng.integers(len(maze.wall_textures))),
                   int(rng.integers(len(maze.floor_textures))))
-        self._experts = [CellPolicy(layout, kind, CELL, self.fields[self.layout_id])
+        self._experts = [CellPolicy(layout, kind, CELL, self.fields[self.layout_id],
+                                    lookahead=cfg.expert_lookahead)
                          for kind in ("demo", "geodesic")]
         maze.place_agent(*self._spawn(layout, rng))
         self.steps, self.apples_left = 0, set(range(len(maze.apple_cells)))

@@ -80,27 +80,56 @@ class CellPolicy:
     """A stand-alone expert: ``policy(position, heading) -> action`` on one layout.
 
     ``kind`` is ``"demo"`` (pi_t, following the layout's demonstration) or ``"geodesic"``.
+    ``lookahead`` (>= 1) is how many cells ahead along the field the expert may aim: it aims
+    at the farthest of the next ``lookahead`` cells whose centre it can reach in a straight
+    line that keeps ``clearance`` metres from walls and hazards, so it drives along the
+    demonstration smoothly (cutting corners where safe) instead of cell centre by cell centre.
     """
 
     def __init__(self, layout: Layout, kind: str = "demo", cell_size: float = 1.0,
-                 fields: Fields | None = None, turn_threshold: float = TURN_THRESHOLD):
+                 fields: Fields | None = None, turn_threshold: float = TURN_THRESHOLD,
+                 lookahead: int = 3, clearance: float = 0.3):
         if kind not in ("demo", "geodesic"):
             raise ValueError(f"expert kind {kind!r} is unknown; use 'demo' or 'geodesic'")
+        if lookahead < 1:
+            raise ValueError(f"lookahead={lookahead} must be at least 1 (cells)")
         self.layout, self.kind, self.cell_size = layout, kind, cell_size
         self.fields = fields or compute_fields(layout)
-        self.turn_threshold = turn_threshold
+        self.turn_threshold, self.lookahead, self.clearance = turn_threshold, lookahead, clearance
         self._targets = self.fields.demo_target if kind == "demo" else self.fields.geodesic_target
-        rows = layout.shape[0]
-        self._target_xy = np.stack([(self._targets[..., 1] + 0.5) * cell_size,
-                                    (rows - self._targets[..., 0] - 0.5) * cell_size], axis=-1)
+        self._walk = layout.walkable()
 
     def target_cell(self, position) -> Cell:
+        """The cell the expert aims at from ``position`` (see ``lookahead``)."""
         rows, cols = self.layout.shape
-        return tuple(int(v) for v in self._targets[cell_of(position, rows, cols, self.cell_size)])
+        cell = cell_of(position, rows, cols, self.cell_size)
+        best = tuple(int(v) for v in self._targets[cell])
+        for _ in range(self.lookahead - 1):
+            nxt = tuple(int(v) for v in self._targets[best])
+            if nxt == best or not self._clear(position, cell_centre(nxt, rows, self.cell_size)):
+                break
+            best = nxt
+        return best
+
+    def _clear(self, start, end) -> bool:
+        """Whether a disc of radius ``clearance`` can slide from ``start`` to ``end`` safely."""
+        start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+        delta = end - start
+        length = math.hypot(*delta)
+        if length < 1e-9:
+            return True
+        side = np.array([-delta[1], delta[0]]) / length * self.clearance
+        ts = np.linspace(0.0, 1.0, max(2, int(length / (0.25 * self.cell_size)) + 2))
+        points = start + ts[:, None] * delta
+        points = np.concatenate([points, points + side, points - side])
+        rows, cols = self.layout.shape
+        c = np.floor(points[:, 0] / self.cell_size).astype(int)
+        r = rows - 1 - np.floor(points[:, 1] / self.cell_size).astype(int)
+        inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        return bool(inside.all() and self._walk[r, c].all())
 
     def __call__(self, position, heading: float) -> int:
-        rows, cols = self.layout.shape
-        target = self._target_xy[cell_of(position, rows, cols, self.cell_size)]
+        target = cell_centre(self.target_cell(position), self.layout.shape[0], self.cell_size)
         return steer(position, float(heading), target, self.turn_threshold)
 
 
