@@ -7,7 +7,7 @@ ALGO ?= mindagger
 ARGS ?=
 RESUME ?=
 
-.PHONY: setup test bench train show clean
+.PHONY: setup test bench train compare show clean
 
 setup: $(STAMP)
 
@@ -27,6 +27,11 @@ bench: $(STAMP)
 
 train: $(STAMP)
 	$(PY) -m pipeline train --algo $(ALGO) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
+
+# Five imitation presets under one budget: MINUTES each (default 10).
+MINUTES ?= 10
+compare: $(STAMP)
+	$(PY) -m pipeline compare minutes=$(MINUTES) $(ARGS)
 
 show: $(STAMP)
 	$(PY) -m envs.show $(LAYOUT)

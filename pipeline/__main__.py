@@ -15,11 +15,17 @@ def build_parser() -> argparse.ArgumentParser:
                        help="algorithm preset")
     train.add_argument("--resume", default="", help="run directory to continue")
     train.add_argument("options", nargs="*", help="key=value overrides (see below)")
+    compare = sub.add_parser("compare", help="train every imitation preset under one budget "
+                             "and write a comparison table and figure",
+                             epilog="options (key=value): as for train")
+    compare.add_argument("options", nargs="*", help="key=value overrides, e.g. minutes=10")
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if args.command == "compare":
+        return _compare(args.options)
     try:
         overrides = parse_overrides(args.options)
         from pipeline.rundir import RunDir
@@ -35,6 +41,18 @@ def main(argv=None) -> int:
     result = ImitationTrainer(run).train()
     print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
                    for k, v in result.items()))
+    return 0
+
+
+def _compare(options) -> int:
+    try:
+        overrides = parse_overrides(options)
+        make_config("mindagger", overrides)  # fail on bad options before any training
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    from pipeline.compare import compare
+    print(f"comparison: {compare(overrides)}", file=sys.stderr)
     return 0
 
 

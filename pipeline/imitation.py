@@ -59,6 +59,7 @@ class ImitationTrainer:
         self.dataset = make_dataset(run.path, cfg.observed_size, write_filter=write_filter,
                                     capacity=cfg.capacity, seed=cfg.seed)
         self.counters = {"learner_updates": 0, "wall_seconds": 0.0, "evaluations": 0}
+        self._train_sums: dict = {}
         self._restore()
         self.policy = MixturePolicy(self.net, self.schedule, seed=cfg.seed,
                                     speed=cfg.speed_action)
@@ -121,8 +122,17 @@ class ImitationTrainer:
         out["loss_nll"].backward()
         self.optimiser.step()
         self.counters["learner_updates"] += 1
-        self._last_loss = out.detach()
+        for key in ("loss_nll", "accuracy"):  # running means since the last evaluation
+            self._train_sums[key] = self._train_sums.get(key, 0.0) + float(out[key])
+        self._train_sums["n"] = self._train_sums.get("n", 0) + 1
         return out
+
+    def _train_means(self) -> dict:
+        n = max(self._train_sums.get("n", 0), 1)
+        means = {f"train_{key}": self._train_sums.get(key, float("nan")) / n
+                 for key in ("loss_nll", "accuracy")}
+        self._train_sums = {}
+        return means
 
     def elapsed(self) -> float:
         return self.counters["wall_seconds"] + time.monotonic() - self._session_start
@@ -154,7 +164,7 @@ class ImitationTrainer:
                "dataset_size": stats["dataset_size"],
                "states_seen": sum(stats["states_seen"] or [0]),
                "learner_updates": self.counters["learner_updates"],
-               "wall_seconds": round(self.elapsed(), 1),
+               "wall_seconds": round(self.elapsed(), 1), **self._train_means(),
                **{k: float(v) for k, v in metrics.items()}}
         figures.write_metrics_row(self.run.metrics_csv, row)
         for key, value in row.items():

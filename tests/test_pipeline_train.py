@@ -96,3 +96,14 @@ def test_resume_refuses_to_change_the_data(tmp_path):
         RunDir.open(run.path, {"image_size": "32,32"})
     with pytest.raises(ConfigError, match="no config.json"):
         RunDir.open(tmp_path / "nowhere")
+
+
+def test_compare_trains_every_preset_and_writes_table_and_figure(tmp_path):
+    from pipeline.compare import compare
+
+    overrides = {**TINY, "runs_dir": str(tmp_path), "run_name": "cmp", "learner_updates": "5"}
+    folder = compare(overrides, algos=("mindagger", "dagger"))
+    table = (folder / "comparison.md").read_text()
+    assert "| mindagger |" in table and "| dagger |" in table
+    assert (folder / "comparison.png").stat().st_size > 1000
+    assert (folder / "mindagger" / "metrics.csv").exists()

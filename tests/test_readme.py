@@ -13,7 +13,9 @@ BLOCKS = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), fl
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))
 def test_readme_example_runs(index, tmp_path):
-    result = subprocess.run([sys.executable, "-c", BLOCKS[index]], cwd=tmp_path, text=True,
+    script = tmp_path / "example.py"  # a file, as a reader saves it (spawned workers import it)
+    script.write_text(BLOCKS[index])
+    result = subprocess.run([sys.executable, str(script)], cwd=tmp_path, text=True,
                             capture_output=True, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
 
