@@ -28,6 +28,7 @@ multi-process collectors refuse an initialised storage without it when
 from __future__ import annotations
 
 import multiprocessing
+import warnings
 from pathlib import Path
 
 import torch
@@ -181,7 +182,11 @@ def save_dataset(buffer: ReplayBuffer) -> Path:
     Returns the dataset directory.
     """
     directory = dataset_dir(buffer)
-    buffer.dumps(directory)
+    with warnings.catch_warnings():
+        # After a reopen the rows are written by workers, so this process's storage has no
+        # "last cursor"; torchrl only needs it for storage save hooks, which are not used here.
+        warnings.filterwarnings("ignore", message="last_cursor is None")
+        buffer.dumps(directory)
     return directory
 
 
