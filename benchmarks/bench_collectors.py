@@ -93,7 +93,20 @@ def bytes_per_state(root: Path) -> tuple[int, int, float]:
 
 
 def sample_rates(root: Path, states: int, batches: int) -> tuple[float, float]:
-    """samples/s of ``dataset.sample(64)`` and of the same gather from in-RAM tensors."""
+    """samples/s of ``dataset.sample(64)`` and of the same gather from in-RAM tensors.
+
+    One torch thread, as the learner has while 2 nodes run on 2 cores (TorchRL's default); a
+    second thread makes gathers ~5x slower when the other core is busy.
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _sample_rates(root, states, batches)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _sample_rates(root: Path, states: int, batches: int) -> tuple[float, float]:
     dataset = make_dataset(root, FRAME, capacity=states, seed=0)
     rows = example_record(FRAME).expand(states).clone()
     rows["pixels"] = torch.randint(0, 256, rows["pixels"].shape, dtype=torch.uint8)

@@ -80,8 +80,9 @@ class AgentNodes:
         shutdown_timeout: bound on :meth:`shutdown` in seconds.
         weight_push_timeout: bound on one weight push; a push that does not return in time
             raises the failure of a dead node, or ``TimeoutError``.
-        **collector_kwargs: passed to ``MultiAsyncCollector`` (e.g. ``num_threads``, the
-            torch threads of the main process, which defaults to cores − workers).
+        **collector_kwargs: passed to ``MultiAsyncCollector``, e.g. ``num_threads``: the torch
+            threads of the main process (the learner) while the nodes run; TorchRL's default
+            is max(1, current torch threads − workers), i.e. 1 on 2 cores with 2 nodes.
     """
 
     def __init__(self, env_factory: Callable[..., EnvBase], policy: MixturePolicy,
