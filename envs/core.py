@@ -107,7 +107,8 @@ class NavTask:
         if config.layout is not None and not 0 <= config.layout < len(self.layouts):
             raise ValueError(f"layout={config.layout} is out of range; the suite has "
                              f"{len(self.layouts)} layouts (0..{len(self.layouts) - 1})")
-        self.fields: list[Fields] = [compute_fields(lay) for lay in self.layouts]
+        self.fields: list[Fields] = [compute_fields(lay, config.expert_lookahead)
+                                     for lay in self.layouts]
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
                          config.motion, config.fovy)
         self.random_spawn = (config.family == "labmaze" if config.random_spawn is None

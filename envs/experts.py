@@ -58,10 +58,15 @@ class Fields:
     demo_target: np.ndarray
     geodesic_target: np.ndarray
     geodesic_cells: np.ndarray
+    demo_ahead: np.ndarray | None = None
+    geodesic_ahead: np.ndarray | None = None
 
 
-def compute_fields(layout: Layout) -> Fields:
-    """Compute pi_t's and the geodesic expert's direction fields for ``layout``."""
+def compute_fields(layout: Layout, lookahead: int = 3, clearance: float = 0.25) -> Fields:
+    """Compute pi_t's and the geodesic expert's direction fields for ``layout``.
+
+    ``*_ahead`` are the aim cells with ``lookahead`` (see :func:`aim_cells`).
+    """
     walk = layout.walkable()
     demo = layout.demo
     # pi_t: the shortest safe path to the nearest demonstrated cell, then along the demonstration.
@@ -73,63 +78,88 @@ def compute_fields(layout: Layout) -> Fields:
     # Distances over every non-wall cell, so a hazard cell (the agent just died) has one too.
     through_hazards = distance_field(layout.grid != WALL, [layout.goal])
     geodesic_cells = np.where(goal_dist >= 0, goal_dist, through_hazards).astype(np.float64)
-    return Fields(demo_target, geodesic_target, geodesic_cells)
+    return Fields(demo_target, geodesic_target, geodesic_cells,
+                  aim_cells(layout, demo_target, lookahead, clearance),
+                  aim_cells(layout, geodesic_target, lookahead, clearance))
+
+
+def aim_cells(layout: Layout, targets: np.ndarray, lookahead: int, clearance: float,
+              cell_size: float = 1.0) -> np.ndarray:
+    """Per cell, the farthest of the next ``lookahead`` cells along ``targets`` that every
+    point of the cell (its centre and corners, inset by ``clearance``) reaches in a straight
+    line keeping ``clearance`` from walls and hazards. Computed once per layout."""
+    if lookahead < 1:
+        raise ValueError(f"lookahead={lookahead} must be at least 1 (cells)")
+    walk, (rows, cols) = layout.walkable(), layout.shape
+    aims = targets.copy()
+    inset = 0.5 * cell_size - clearance
+    for r, c in zip(*np.nonzero(walk)):
+        centre = cell_centre((r, c), rows, cell_size)
+        starts = [centre] + [centre + (dx * inset, dy * inset) for dx in (-1, 1) for dy in (-1, 1)]
+        best = tuple(int(v) for v in targets[r, c])
+        for _ in range(lookahead - 1):
+            nxt = tuple(int(v) for v in targets[best])
+            end = cell_centre(nxt, rows, cell_size)
+            if nxt == best or not all(_clear(walk, p, end, clearance, cell_size) for p in starts):
+                break
+            best = nxt
+        aims[r, c] = best
+    return aims
+
+
+def _clear(walk: np.ndarray, start, end, clearance: float, cell_size: float) -> bool:
+    """Whether a disc of radius ``clearance`` slides from ``start`` to ``end`` on safe cells."""
+    (x0, y0), (x1, y1) = start, end
+    dx, dy = x1 - x0, y1 - y0
+    length = math.hypot(dx, dy)
+    if length < 1e-9:
+        return True
+    sx, sy = -dy / length * clearance, dx / length * clearance
+    rows, cols = walk.shape
+    steps = max(2, int(length / (0.2 * cell_size)) + 2)
+    for i in range(steps):
+        t = i / (steps - 1)
+        for ox, oy in ((0.0, 0.0), (sx, sy), (-sx, -sy)):
+            c = int((x0 + t * dx + ox) // cell_size)
+            r = rows - 1 - int((y0 + t * dy + oy) // cell_size)
+            if not (0 <= r < rows and 0 <= c < cols and walk[r, c]):
+                return False
+    return True
 
 
 class CellPolicy:
     """A stand-alone expert: ``policy(position, heading) -> action`` on one layout.
 
     ``kind`` is ``"demo"`` (pi_t, following the layout's demonstration) or ``"geodesic"``.
-    ``lookahead`` (>= 1) is how many cells ahead along the field the expert may aim: it aims
-    at the farthest of the next ``lookahead`` cells whose centre it can reach in a straight
-    line that keeps ``clearance`` metres from walls and hazards, so it drives along the
-    demonstration smoothly (cutting corners where safe) instead of cell centre by cell centre.
+    ``lookahead`` (>= 1): the expert aims at the farthest of the next ``lookahead`` cells along
+    its path that is reachable from anywhere in the current cell in a straight, safe line
+    (:func:`aim_cells`), so it drives along the demonstration smoothly, cutting corners where
+    safe, instead of cell centre by cell centre (``lookahead=1``).
     """
 
     def __init__(self, layout: Layout, kind: str = "demo", cell_size: float = 1.0,
                  fields: Fields | None = None, turn_threshold: float = TURN_THRESHOLD,
-                 lookahead: int = 3, clearance: float = 0.3):
+                 lookahead: int = 3):
         if kind not in ("demo", "geodesic"):
             raise ValueError(f"expert kind {kind!r} is unknown; use 'demo' or 'geodesic'")
-        if lookahead < 1:
-            raise ValueError(f"lookahead={lookahead} must be at least 1 (cells)")
         self.layout, self.kind, self.cell_size = layout, kind, cell_size
-        self.fields = fields or compute_fields(layout)
-        self.turn_threshold, self.lookahead, self.clearance = turn_threshold, lookahead, clearance
-        self._targets = self.fields.demo_target if kind == "demo" else self.fields.geodesic_target
-        self._walk = layout.walkable()
+        self.fields = fields or compute_fields(layout, lookahead)
+        self.turn_threshold = turn_threshold
+        ahead = self.fields.demo_ahead if kind == "demo" else self.fields.geodesic_ahead
+        step = self.fields.demo_target if kind == "demo" else self.fields.geodesic_target
+        self._targets = step if lookahead == 1 or ahead is None else ahead
+        rows = layout.shape[0]
+        self._target_xy = np.stack([(self._targets[..., 1] + 0.5) * cell_size,
+                                    (rows - self._targets[..., 0] - 0.5) * cell_size], axis=-1)
 
     def target_cell(self, position) -> Cell:
-        """The cell the expert aims at from ``position`` (see ``lookahead``)."""
+        """The cell the expert aims at from ``position``."""
         rows, cols = self.layout.shape
-        cell = cell_of(position, rows, cols, self.cell_size)
-        best = tuple(int(v) for v in self._targets[cell])
-        for _ in range(self.lookahead - 1):
-            nxt = tuple(int(v) for v in self._targets[best])
-            if nxt == best or not self._clear(position, cell_centre(nxt, rows, self.cell_size)):
-                break
-            best = nxt
-        return best
-
-    def _clear(self, start, end) -> bool:
-        """Whether a disc of radius ``clearance`` can slide from ``start`` to ``end`` safely."""
-        start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
-        delta = end - start
-        length = math.hypot(*delta)
-        if length < 1e-9:
-            return True
-        side = np.array([-delta[1], delta[0]]) / length * self.clearance
-        ts = np.linspace(0.0, 1.0, max(2, int(length / (0.25 * self.cell_size)) + 2))
-        points = start + ts[:, None] * delta
-        points = np.concatenate([points, points + side, points - side])
-        rows, cols = self.layout.shape
-        c = np.floor(points[:, 0] / self.cell_size).astype(int)
-        r = rows - 1 - np.floor(points[:, 1] / self.cell_size).astype(int)
-        inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-        return bool(inside.all() and self._walk[r, c].all())
+        return tuple(int(v) for v in self._targets[cell_of(position, rows, cols, self.cell_size)])
 
     def __call__(self, position, heading: float) -> int:
-        target = cell_centre(self.target_cell(position), self.layout.shape[0], self.cell_size)
+        rows, cols = self.layout.shape
+        target = self._target_xy[cell_of(position, rows, cols, self.cell_size)]
         return steer(position, float(heading), target, self.turn_threshold)
 
 
