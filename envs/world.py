@@ -67,7 +67,7 @@ class Motion:
     """Agent dynamics and control rates."""
 
     control_dt: float = 0.1      # seconds per env step
-    physics_dt: float = 0.025    # MuJoCo timestep (4 substeps per control step)
+    physics_dt: float = 0.1 / 3  # MuJoCo timestep (3 substeps per control step)
     forward_speed: float = 2.0   # m/s at speed 1
     reverse_speed: float = 0.75  # m/s at speed 1
     turn_rate: float = 3.0       # rad/s at speed 1
