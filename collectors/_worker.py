@@ -12,8 +12,11 @@ that dies without Python getting a chance to report (then only the status is kno
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
 import json
 import os
+import signal
 import time
 import traceback
 from pathlib import Path
@@ -83,12 +86,29 @@ class WorkerInit:
 
     def __init__(self, status_dir: str | Path, threads: int = 1):
         self.status_dir, self.threads = str(status_dir), int(threads)
+        self.parent = os.getpid()
 
     def __call__(self) -> None:
+        die_with_parent(self.parent)
         for name in GL_THREAD_VARIABLES:
             os.environ.setdefault(name, str(self.threads))
         torch.set_num_threads(self.threads)
         _WORKER["status_dir"] = self.status_dir
+
+
+def die_with_parent(parent: int) -> None:
+    """Make this worker exit when the main process dies (even by ``kill -9``), on Linux.
+
+    Otherwise orphaned nodes would go on writing into the dataset of a dead run, which a
+    resumed run reopens. Elsewhere this is a no-op.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
 
 
 class NodeStamp(Transform):

@@ -59,8 +59,19 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
             assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
             time.sleep(0.5)
         time.sleep(1.0)  # kill mid-run, past the first checkpoint
+        workers = _children(proc.pid)
+        assert workers, "the agent nodes should be running"
+        os.kill(proc.pid, signal.SIGKILL)  # the main process only, as a user would
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(pid) for pid in workers), "orphaned agent nodes kept running"
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
         proc.wait()
     held = torch.load(checkpoint, weights_only=False)
     run = RunDir.open(tmp_path / "k", {"minutes": "0", "learner_updates":
@@ -69,6 +80,32 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
     assert len(trainer.dataset) >= held["dataset_size"] > 0
     result = trainer.train()
     assert result["learner_updates"] == held["counters"]["learner_updates"] + 10
+
+
+def _children(pid: int) -> list[int]:
+    """Worker processes (spawned children of children included) of ``pid``."""
+    found, pending = [], [pid]
+    while pending:
+        parent = pending.pop()
+        for task in Path(f"/proc/{parent}/task").glob("*/children"):
+            kids = [int(k) for k in task.read_text().split()]
+            found += kids
+            pending += kids
+    return [k for k in found if "spawn_main" in _cmdline(k)]
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text()
+    except OSError:
+        return ""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
 
 
 def _has_states(checkpoint: Path) -> bool:
