@@ -123,7 +123,7 @@ class ImitationTrainer:
         self.optimiser.step()
         self.counters["learner_updates"] += 1
         for key in ("loss_nll", "accuracy"):  # running means since the last evaluation
-            self._train_sums[key] = self._train_sums.get(key, 0.0) + float(out[key])
+            self._train_sums[key] = self._train_sums.get(key, 0.0) + float(out[key].detach())
         self._train_sums["n"] = self._train_sums.get("n", 0) + 1
         return out
 
