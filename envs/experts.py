@@ -7,8 +7,9 @@ rule that turns "go to that cell" into one of the four actions from the agent's 
   elsewhere, the first move of the shortest safe path to the nearest demonstrated cell.
 * geodesic: the first move of the shortest safe path to the goal.
 
-Steering: aim at the centre of the target cell; turn when the heading error exceeds
-``turn_threshold`` radians, otherwise drive forward.
+Steering: aim at the centre of the aim cell -- up to ``lookahead`` cells along the field when
+the straight line there is safe from anywhere in the current cell (:func:`aim_cells`) -- and
+turn when the heading error exceeds ``turn_threshold`` radians, otherwise drive forward.
 """
 
 from __future__ import annotations
