@@ -91,7 +91,7 @@ def aim_cells(layout: Layout, targets: np.ndarray, lookahead: int, clearance: fl
     line keeping ``clearance`` from walls and hazards. Computed once per layout."""
     if lookahead < 1:
         raise ValueError(f"lookahead={lookahead} must be at least 1 (cells)")
-    walk, (rows, cols) = layout.walkable(), layout.shape
+    walk, rows = layout.walkable(), layout.shape[0]
     aims = targets.copy()
     inset = 0.5 * cell_size - clearance
     for r, c in zip(*np.nonzero(walk)):

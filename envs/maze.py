@@ -9,7 +9,7 @@ import numpy as np
 
 from envs import textures
 from envs.experts import cell_centre, cell_of
-from envs.layout import APPLE, GOAL, WALL, Layout
+from envs.layout import APPLE, WALL, Layout
 from envs.render import Camera
 from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TILE_KINDS,
                         TOP_DOWN_MAX, WALL_HEIGHT, Capacity, Motion, build_physics)

@@ -15,12 +15,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 from dm_control import mjcf
 from dm_control import mujoco as dm_mujoco
 
 from envs import textures
-from envs.layout import APPLE, BRIDGE, GOAL, ICE, LAVA, MUD, WALL, WATER, Layout
+from envs.layout import APPLE, BRIDGE, ICE, LAVA, MUD, WALL, WATER, Layout
 
 CELL = 1.0            # metres per layout cell
 WALL_HEIGHT = 1.5
