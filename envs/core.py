@@ -107,8 +107,7 @@ class NavTask:
         if config.layout is not None and not 0 <= config.layout < len(self.layouts):
             raise ValueError(f"layout={config.layout} is out of range; the suite has "
                              f"{len(self.layouts)} layouts (0..{len(self.layouts) - 1})")
-        self.fields: list[Fields] = [compute_fields(lay, config.expert_lookahead)
-                                     for lay in self.layouts]
+        self._fields: dict[int, Fields] = {}  # per layout, computed on first use
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
                          config.motion, config.fovy)
         self.random_spawn = (config.family == "labmaze" if config.random_spawn is None
@@ -116,6 +115,13 @@ class NavTask:
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
         self.rng = np.random.default_rng(seed)
         self.layout_id = -1
+
+    def fields(self, index: int) -> Fields:
+        """pi_t's and the geodesic expert's fields of layout ``index`` (computed once, on first
+        use, so a suite of hundreds of layouts builds in no time)."""
+        if index not in self._fields:
+            self._fields[index] = compute_fields(self.layouts[index], self.config.expert_lookahead)
+        return self._fields[index]
 
     # -- episode ----------------------------------------------------------------------------
     def seed(self, seed: int | None) -> None:
@@ -128,7 +134,7 @@ class NavTask:
         maze = self.maze
         maze.load(layout, int(rng.integers(len(maze.wall_textures))),
                   int(rng.integers(len(maze.floor_textures))))
-        self._experts = [CellPolicy(layout, kind, CELL, self.fields[self.layout_id],
+        self._experts = [CellPolicy(layout, kind, CELL, self.fields(self.layout_id),
                                     lookahead=cfg.expert_lookahead)
                          for kind in ("demo", "geodesic")]
         maze.place_agent(*self._spawn(layout, rng))
@@ -195,7 +201,7 @@ class NavTask:
         obs = {"pixels": rgb}
         if depth is not None:
             obs["depth"] = depth
-        distance = geodesic_distance(self.fields[self.layout_id], self.layout, position, CELL)
+        distance = geodesic_distance(self.fields(self.layout_id), self.layout, position, CELL)
         demo_action, geodesic_action = (int(e(position, heading)) for e in self._experts)
         obs.update(
             position=position, heading=np.array([heading], dtype=np.float32), velocity=velocity,

@@ -1,0 +1,75 @@
+"""Mirror augmentation: the batch transform, and the world symmetry it relies on."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from envs.experts import TURN_THRESHOLD, CellPolicy
+from envs.layout import parse_layout
+from envs.maze import Maze
+from envs.world import Capacity
+from pipeline.augment import MIRRORED_ACTION, mirror_half
+
+COURSE = parse_layout("**********\n*S..*.~..*\n*...=.~..*\n*...*.=.G*\n*...*.~..*\n**********")
+
+
+def mirrored(layout):
+    cols = layout.shape[1]
+    return parse_layout([row[::-1] for row in layout.rows], name="mirror",
+                        demo=[(r, cols - 1 - c) for r, c in layout.demo])
+
+
+def test_mirror_half_flips_views_and_swaps_turns():
+    gen = torch.Generator().manual_seed(0)
+    pixels = torch.randint(0, 256, (256, 6, 8, 3), dtype=torch.uint8, generator=gen)
+    labels = torch.randint(0, 4, (256,), generator=gen)
+    batch = TensorDict({"pixels": pixels.clone(), "expert_action": labels.clone()}, [256])
+    mirror_half(batch, torch.Generator().manual_seed(1))
+    flipped = (batch["pixels"] != pixels).flatten(1).any(1)
+    assert 80 < int(flipped.sum()) < 176  # about half
+    assert torch.equal(batch["pixels"][flipped], pixels[flipped].flip(2))
+    assert torch.equal(batch["expert_action"][flipped], MIRRORED_ACTION[labels[flipped]])
+    assert torch.equal(batch["pixels"][~flipped], pixels[~flipped])
+    assert torch.equal(batch["expert_action"][~flipped], labels[~flipped])
+
+
+def test_mirror_half_rejects_channels_first_pixels():
+    batch = TensorDict({"pixels": torch.zeros(2, 3, 6, 8, dtype=torch.uint8),
+                        "expert_action": torch.zeros(2, dtype=torch.int64)}, [2])
+    with pytest.raises(ValueError, match="channels-last"):
+        mirror_half(batch)
+
+
+def test_pi_t_turns_the_other_way_in_the_mirrored_maze():
+    width = COURSE.shape[1]
+    policy, mirror = CellPolicy(COURSE), CellPolicy(mirrored(COURSE))
+    rng = np.random.default_rng(0)
+    walk = COURSE.walkable()
+    same = total = 0
+    for _ in range(400):
+        x, y, heading = rng.uniform(1, width - 1), rng.uniform(1, 5), rng.uniform(-math.pi, math.pi)
+        r, c = COURSE.shape[0] - 1 - int(y), int(x)
+        target = policy._target_xy[policy.target_cell((x, y))]
+        error = math.remainder(math.atan2(target[1] - y, target[0] - x) - heading, math.tau)
+        if not walk[r, c] or abs(abs(error) - TURN_THRESHOLD) < 1e-3:
+            continue  # on a wall, or exactly on the turn threshold
+        total += 1
+        same += int(MIRRORED_ACTION[policy((x, y), heading)]) == mirror((width - x, y),
+                                                                        math.pi - heading)
+    assert total > 100 and same / total > 0.95
+
+
+def test_a_mirrored_view_shows_the_mirrored_maze():
+    maze = Maze(Capacity.for_layouts([COURSE]), "static", (24, 32))
+    width = COURSE.shape[1]
+    views = []
+    for layout, x, heading in ((COURSE, 1.5, 0.3), (mirrored(COURSE), width - 1.5, math.pi - 0.3)):
+        maze.load(layout)
+        maze.place_agent((x, 3.5), heading)
+        views.append(maze.render(depth=True)[1])
+    depth, mirror_depth = views
+    assert np.abs(depth[:, ::-1] - mirror_depth).mean() < 0.05 * depth.mean()
+    assert np.abs(depth - mirror_depth).mean() > 0.1 * depth.mean()
