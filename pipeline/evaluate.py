@@ -3,6 +3,11 @@
 :func:`evaluate` returns seed 000's metrics (§5: success rate, distance to goal at the end of
 each mission, decision accuracy versus the training policy pi_t) plus episode length, SPL and
 the death rate. It drives :class:`envs.core.NavTask` directly (no TorchRL in the loop).
+
+:func:`evaluate_agent` drives any *agent* (an object with ``reset(seed)`` and
+``act(obs, reward) -> (action, probability)``, e.g. a recurrent actor that keeps its LSTM
+state) for several seeded episodes per layout and adds the return (mean and standard
+deviation over the episodes). :class:`NetAgent` is the greedy agent of a plain network.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from pipeline.video import EpisodeVideo
 #: Keys of ``env_options`` that :func:`evaluate` sets itself (its own arguments win).
 OWN_KEYS = ("suite", "textures", "layout")
 METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes")
+#: :func:`evaluate_agent` returns these too.
+RETURN_METRICS = ("return", "return_std")
 NUM_ACTIONS = 4
 
 
@@ -38,6 +45,8 @@ class Episode:
     """Metres actually travelled (sum of the position changes per control step): SPL's p."""
     agreements: int = 0
     """Steps where the network's action equals pi_t's label ``obs['expert_action']``."""
+    reward_sum: float = 0.0
+    """The episode's return (undiscounted sum of the env's rewards)."""
 
     @property
     def spl(self) -> float:
@@ -93,22 +102,45 @@ def decide(net: nn.Module, pixels: np.ndarray, device=None) -> tuple[int, float]
     return action, float(probs[action])
 
 
-def run_episode(task: NavTask, net: nn.Module, layout: int, recorder=None) -> Episode:
+class NetAgent:
+    """The greedy agent of a network mapping uint8 pixels (B, H, W, 3) to (B, 4) logits."""
+
+    def __init__(self, net: nn.Module):
+        if not isinstance(net, nn.Module):
+            raise TypeError(f"net must be a torch.nn.Module mapping pixels to logits, got "
+                            f"{type(net).__name__}")
+        self.module, self.device = net, _device(net)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start an episode (a feed-forward network keeps no state)."""
+
+    def act(self, obs: dict, reward: float = 0.0) -> tuple[int, float]:
+        return decide(self.module, obs["pixels"], self.device)
+
+
+def run_episode(task: NavTask, net, layout: int, recorder=None, seed: int | None = None
+                ) -> Episode:
     """Drive ``layout`` (an index into ``task.layouts``) with the network alone until the end.
 
-    ``recorder`` (optional) gets ``recorder.add(obs, action, prob)`` for every decision and
-    ``recorder.add(obs)`` for the final view (see :class:`pipeline.video.EpisodeVideo`).
+    ``net`` is a pixels -> logits ``nn.Module`` (driven greedily) or an agent with
+    ``reset(seed)`` and ``act(obs, reward)`` (``reward``: what the step into ``obs`` earned,
+    0 after the reset). ``recorder`` (optional) gets ``recorder.add(obs, action, prob)`` for
+    every decision and ``recorder.add(obs)`` for the final view (see
+    :class:`pipeline.video.EpisodeVideo`).
     """
+    agent = net if hasattr(net, "act") else NetAgent(net)
+    agent.reset(seed)
     task.config.layout = layout
-    obs, device = task.reset(), _device(net)
+    obs, reward = task.reset(), 0.0
     ep = Episode(start_distance=float(obs["geodesic_distance"][0]))
     position, done, info = np.asarray(obs["position"], np.float64), False, {}
     while not done:
-        action, prob = decide(net, obs["pixels"], device)
+        action, prob = agent.act(obs, reward)
         ep.agreements += int(action == int(obs["expert_action"]))
         if recorder is not None:
             recorder.add(obs, action, prob)
-        obs, _, terminated, truncated, info = task.step(action, prob)
+        obs, reward, terminated, truncated, info = task.step(action, prob)
+        ep.reward_sum += reward
         new_position = np.asarray(obs["position"], np.float64)
         ep.path_length += float(np.linalg.norm(new_position[:2] - position[:2]))
         position, done = new_position, terminated or truncated
@@ -182,24 +214,49 @@ def evaluate(net: nn.Module, env_options: dict, *, suite: str = "course-test",
         of all the network's decisions equal to pi_t's label), ``episode_length`` (mean
         steps), ``spl`` (mean of S * l / max(p, l)), ``death_rate``, ``episodes``.
     """
-    if not isinstance(net, nn.Module):
-        raise TypeError(f"net must be a torch.nn.Module mapping pixels to logits, got "
-                        f"{type(net).__name__}")
+    agent = NetAgent(net)
+    return summarise(_drive(agent, env_options, suite, textures, seed, layouts, 1, video_path))
+
+
+def evaluate_agent(agent, env_options: dict, *, suite: str = "course-test",
+                   textures: str = "static", seed: int = 0, layouts=None,
+                   episodes_per_layout: int = 1, video_path=None) -> dict:
+    """Held-out evaluation of ``agent`` (``reset(seed)``, ``act(obs, reward)``, ``.module``).
+
+    Like :func:`evaluate`, with ``episodes_per_layout`` episodes per layout: episode ``k`` of
+    layout ``i`` is seeded ``seed + i + k * len(suite)`` (its spawn, textures and the
+    agent's own draws), so ``k = 0`` is :func:`evaluate`'s episode. ``agent.module`` runs in
+    eval mode under ``torch.no_grad()`` and gets its modes back. Returns :data:`METRICS`
+    plus ``return`` (mean episode return) and ``return_std`` (its standard deviation).
+    """
+    if int(episodes_per_layout) < 1:
+        raise ValueError(f"episodes_per_layout={episodes_per_layout} must be at least 1")
+    episodes = _drive(agent, env_options, suite, textures, seed, layouts,
+                      int(episodes_per_layout), video_path)
+    returns = np.array([e.reward_sum for e in episodes], dtype=np.float64)
+    return {**summarise(episodes), "return": float(returns.mean()),
+            "return_std": float(returns.std())}
+
+
+def _drive(agent, env_options, suite, textures, seed, layouts, repeats, video_path):
     task = make_eval_task(env_options, suite, textures, seed)
-    indices, modes, episodes = _layout_indices(task, layouts), _modes(net), []
-    net.eval()
+    indices, modes, episodes = _layout_indices(task, layouts), _modes(agent.module), []
+    agent.module.eval()
     try:
         with torch.no_grad():
-            for n, index in enumerate(indices):
-                task.seed(seed + index)
-                episodes.append(_episode(task, net, index, video_path if n == 0 else None))
+            for k in range(repeats):
+                for n, index in enumerate(indices):
+                    episode_seed = seed + index + k * len(task.layouts)
+                    task.seed(episode_seed)
+                    video = video_path if n == 0 and k == 0 else None
+                    episodes.append(_episode(task, agent, index, video, episode_seed))
     finally:
-        _restore(net, modes)
-    return summarise(episodes)
+        _restore(agent.module, modes)
+    return episodes
 
 
-def _episode(task: NavTask, net: nn.Module, index: int, video_path) -> Episode:
+def _episode(task: NavTask, agent, index: int, video_path, seed: int) -> Episode:
     if video_path is None:
-        return run_episode(task, net, index)
+        return run_episode(task, agent, index, seed=seed)
     with EpisodeVideo(video_path, task.layouts[index]) as video:
-        return run_episode(task, net, index, video)
+        return run_episode(task, agent, index, video, seed=seed)

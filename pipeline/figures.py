@@ -6,6 +6,10 @@
 ``episode_length``, ``spl``; others are kept and ignored. A further evaluation of the same
 metric (e.g. random textures) goes in columns named ``<metric>_<suffix>`` (``success_random``,
 ``distance_random``, ...): each becomes its own curve, with a legend.
+
+Reinforcement-learning runs (:func:`draw_rl_figures`) plot held-out and training success,
+return and episode length against env ``frames``, and the training episode-reward curve
+(``episodes.csv``: one row per finished training episode) with its standard deviation.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ PANELS = (("success", "Success rate", "success", (0.0, 1.0)),
           ("accuracy", "Decision accuracy vs the training policy", "accuracy", (0.0, 1.0)))
 #: x-axis columns and their labels.
 X_LABELS = {"agent_runs": "agent runs", "dataset_size": "states in the dataset",
-            "learner_updates": "learner updates", "wall_seconds": "wall-clock seconds"}
+            "learner_updates": "learner updates", "wall_seconds": "wall-clock seconds",
+            "frames": "environment frames"}
 #: File names :func:`draw_run_figures` writes, per x-axis column.
 FIGURE_FILES = {"agent_runs": "figure-runs.png", "dataset_size": "figure-states.png"}
 WIDTH, PANEL_HEIGHT, HEADER = 760, 250, 34
@@ -210,3 +215,56 @@ def comparison_table(runs: dict) -> str:
                  _fmt(_final(m, "agent_runs"), "count")]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+# -- reinforcement learning ----------------------------------------------------------------
+#: RL panels: (title, y-axis label, fixed y limits, {column: legend label}).
+RL_PANELS = (("Success rate", "success", (0.0, 1.0),
+              {"success": "held-out", "train_success": "training episodes"}),
+             ("Episode return", "return", None,
+              {"return": "held-out", "train_return": "training episodes"}),
+             ("Episode length", "steps", None,
+              {"episode_length": "held-out", "train_episode_length": "training episodes"}))
+RL_REQUIRED = ("frames",) + tuple(c for p in RL_PANELS for c in p[3])
+
+
+def draw_rl_figures(metrics_csv, out_dir=None, episodes_csv=None, title: str = "") -> list[Path]:
+    """An RL run's figures: ``figure-frames.png`` (success, return and episode length vs
+    frames, held-out and training) and, given ``episodes_csv``, ``figure-episodes.png`` (the
+    return of every training episode vs frames and its moving mean; the title gives the
+    standard deviation of that curve, seed 003 Table 2)."""
+    metrics_csv = Path(metrics_csv)
+    out = Path(out_dir) if out_dir is not None else metrics_csv.parent
+    metrics = read_metrics(metrics_csv)
+    missing = [c for c in RL_REQUIRED if c not in metrics]
+    if missing:
+        raise ValueError(f"{metrics_csv}: metrics lack the column(s) {missing}")
+    name = title or metrics_csv.parent.name
+    image = canvas(WIDTH, HEADER + PANEL_HEIGHT * len(RL_PANELS))
+    text(image, f"{name}: evaluation and training vs environment frames", (WIDTH / 2, 24),
+         scale=0.6, anchor="centre", thickness=2)
+    for i, (panel, ylabel, ylim, columns) in enumerate(RL_PANELS):
+        series = [Series(label, metrics["frames"], metrics[c]) for c, label in columns.items()]
+        draw_panel(image, (0, HEADER + i * PANEL_HEIGHT, WIDTH, PANEL_HEIGHT), series,
+                   title=panel, xlabel=X_LABELS["frames"], ylabel=ylabel, ylim=ylim)
+    paths = [save_png(out / "figure-frames.png", image)]
+    if episodes_csv is not None and Path(episodes_csv).exists():
+        paths.append(draw_episode_curve(episodes_csv, out / "figure-episodes.png", name))
+    return paths
+
+
+def draw_episode_curve(episodes_csv, out_png, name: str = "", window: int = 20) -> Path:
+    """Training episode return vs frames (columns ``frames``, ``return``) with a moving mean."""
+    episodes = read_metrics(episodes_csv)
+    frames, returns = episodes.get("frames", np.zeros(0)), episodes.get("return", np.zeros(0))
+    kernel = np.ones(min(window, max(len(returns), 1))) / min(window, max(len(returns), 1))
+    smooth = np.convolve(returns, kernel, mode="valid") if len(returns) else returns
+    std = float(np.std(returns)) if len(returns) else math.nan
+    series = [Series("episode return", frames, returns),
+              Series(f"mean of {len(kernel)}", frames[len(kernel) - 1:], smooth)]
+    height = 420
+    image = canvas(WIDTH, height)
+    draw_panel(image, (0, 0, WIDTH, height), series, xlabel=X_LABELS["frames"],
+               ylabel="return", title=f"{name}: training episode return ({len(returns)} "
+               f"episodes, std {std:.3g})")
+    return save_png(out_png, image)
