@@ -7,6 +7,7 @@ Layout::
     logs/                TorchRL logger output (CSV or TensorBoard)
     checkpoints/last.pt  network, optimiser, schedules, node run counters, counters
     dataset/             the memmap MinDagger dataset (collectors.make_dataset)
+    replay/, episodes.csv  DQN's replay memory; RL training episodes (reinforcement learning)
     videos/, figures/    one MP4 per evaluation, PNG learning curves
 """
 
@@ -20,6 +21,7 @@ from pathlib import Path
 import torch
 
 from pipeline.config import ConfigError, TrainConfig, make_config
+from pipeline.rl_config import RL_ALGOS, RLConfig, reopen_rl_config
 
 #: Options a resumed run may change (budgets and reporting); the rest fix the run's data.
 RESUMABLE = ("minutes", "agent_runs", "learner_updates", "eval_every_minutes", "video",
@@ -29,7 +31,7 @@ RESUMABLE = ("minutes", "agent_runs", "learner_updates", "eval_every_minutes", "
 class RunDir:
     """One run's folder. Create it with :meth:`create`, reopen it with :meth:`open`."""
 
-    def __init__(self, path: str | Path, config: TrainConfig):
+    def __init__(self, path: str | Path, config: TrainConfig | RLConfig):
         self.path, self.config = Path(path), config
         for sub in ("checkpoints", "videos", "figures", "logs"):
             (self.path / sub).mkdir(parents=True, exist_ok=True)
@@ -47,12 +49,17 @@ class RunDir:
 
     @classmethod
     def open(cls, path: str | Path, overrides: dict | None = None) -> "RunDir":
-        """Reopen a run; ``overrides`` may change only the options in :data:`RESUMABLE`."""
+        """Reopen a run; ``overrides`` may change only the options in :data:`RESUMABLE`
+        (reinforcement-learning runs: :data:`pipeline.rl_config.RESUMABLE`)."""
         path = Path(path)
         if not (path / "config.json").exists():
             raise ConfigError(f"RESUME={path}: no config.json there; give a run directory "
                               "made by 'make train'")
         saved = json.loads((path / "config.json").read_text())
+        if saved.get("algo") in RL_ALGOS:  # the reinforcement-learning family's own config
+            config = reopen_rl_config(saved, overrides)
+            (path / "config.json").write_text(config.to_json())
+            return cls(path, config)
         for key in overrides or {}:
             if key not in RESUMABLE and key in saved:
                 raise ConfigError(f"option {key!r} cannot change on resume (it fixes the run's "

@@ -1,0 +1,126 @@
+"""Collector workers of the reinforcement-learning family, on the agent-node machinery.
+
+:class:`RLNodes` is :class:`collectors.AgentNodes` (worker processes that die with the main
+process, a watchdog turning a worker's traceback into an :class:`~collectors.AgentNodeError`,
+bounded shutdown, timed weight pushes, per-frame policy-version stamps) with two differences:
+any TensorDict policy acts (epsilon-greedy DQN, the recurrent NavA3C+D1D2 actor), and the
+workers' batches come back to the learner (``for batch in nodes.batches()``) with their next
+observations instead of being written into the imitation dataset. A TorchRL
+``MultiAsyncCollector`` yields each worker's ``frames_per_batch`` consecutive steps as soon as
+they are ready; the worker then goes on with the weights it has (shared memory), so the
+learner trains on data at most a few weight versions old: :meth:`lag` measures it.
+"""
+
+from __future__ import annotations
+
+from typing import Iterator
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import MultiAsyncCollector
+
+from collectors import AgentNodes
+from collectors import _worker
+
+
+class EvalModePolicy(TensorDictModuleBase):
+    """Runs ``module`` in eval mode (batch-norm statistics, no dropout) and restores its modes.
+
+    The workers act with it, while the learner trains the very same parameters in train mode.
+    """
+
+    def __init__(self, module: TensorDictModuleBase):
+        super().__init__()
+        self.module = module
+        self.in_keys, self.out_keys = module.in_keys, module.out_keys
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        modes = [m.training for m in self.module.modules()]
+        self.module.eval()
+        try:
+            return self.module(tensordict)
+        finally:
+            for m, mode in zip(self.module.modules(), modes):
+                m.training = mode
+
+
+class RLNodes(AgentNodes):
+    """``num_nodes`` collector workers running ``policy`` on ``env_factory(seed=...)`` envs.
+
+    Args:
+        env_factory: picklable callable returning a TorchRL ``EnvBase`` (called with
+            ``seed=<node seed>`` in each worker; ``InitTracker`` and ``node_id`` are added).
+        policy: a TensorDict module writing ``"action"``; its parameters and buffers (e.g.
+            epsilon) are what :meth:`update_policy_weights_` pushes.
+        num_nodes, seed, run_dir, frames_per_batch, worker_threads, shutdown_timeout: as for
+            :class:`collectors.AgentNodes`.
+    """
+
+    def __init__(self, env_factory, policy, *, num_nodes: int = 2, seed: int = 0, run_dir=None,
+                 frames_per_batch: int = 32, **kwargs):
+        super().__init__(env_factory, policy, None, num_nodes=num_nodes, seed=seed,
+                         run_dir=run_dir, frames_per_batch=frames_per_batch, **kwargs)
+        self.frames = [0] * self.num_nodes
+        self.episodes = [0] * self.num_nodes
+
+    @staticmethod
+    def _check_args(env_factory, policy, dataset, num_nodes) -> None:
+        if not callable(env_factory):
+            raise TypeError("env_factory must be a picklable callable returning a TorchRL EnvBase")
+        if not isinstance(policy, TensorDictModuleBase):
+            raise TypeError(f"policy must be a TensorDict module writing 'action', got "
+                            f"{type(policy).__name__}")
+        if int(num_nodes) < 1:
+            raise ValueError(f"num_nodes must be at least 1, got {num_nodes}")
+
+    def _spawn(self, env_factory, frames_per_batch, max_steps_per_run, worker_threads, scheme,
+               collector_kwargs) -> MultiAsyncCollector:
+        return MultiAsyncCollector(
+            [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
+             for i, s in enumerate(self.seeds)],
+            self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
+            max_frames_per_traj=max_steps_per_run, track_policy_version=True,
+            init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
+            collector_class=_worker.ReportingCollector, weight_sync_schemes={"policy": scheme},
+            auto_register_policy_transforms=False, **collector_kwargs)
+
+    def start(self) -> "RLNodes":
+        """Nothing to start: the workers collect while :meth:`batches` is iterated."""
+        self.check()
+        return self
+
+    def batches(self) -> Iterator[TensorDictBase]:
+        """Worker batches ``[frames_per_batch]`` as they arrive; a failed worker raises
+        :class:`~collectors.AgentNodeError` with its traceback."""
+        iterator = iter(self.collector)
+        while True:
+            try:
+                batch = next(iterator)
+            except Exception:
+                self._poll()
+                self.check()  # the worker's own traceback, if it left one
+                raise
+            node = int(batch.get("node_id")[0])
+            self.frames[node] += batch.numel()
+            self.episodes[node] += int(batch.get(("next", "done")).sum())
+            yield batch
+
+    def lag(self, batch: TensorDictBase) -> torch.Tensor:
+        """Weight pushes between the weights that collected each step and the newest ones."""
+        return self.policy_version - batch.get("policy_version").reshape(-1)
+
+    def stats(self) -> dict:
+        """Frames and finished episodes per worker (the keys :class:`pipeline.progress.Progress`
+        reads: ``states_seen``, ``runs``, ``dataset_size``)."""
+        return {"states_seen": list(self.frames), "runs": list(self.episodes),
+                "dataset_size": sum(self.frames), "policy_version": self.policy_version}
+
+    def state_dict(self) -> dict:
+        return {"policy_version": self.policy_version}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        """Nothing to restore: workers start fresh episodes and count pushes from 0."""
+
+    def shutdown(self, save: bool = False) -> None:
+        super().shutdown(save=False)
