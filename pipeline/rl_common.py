@@ -129,7 +129,7 @@ class RLTrainer:
         torch.manual_seed(self.config.seed)
         torch.set_num_threads(self.config.learner_threads)
         self.counters = {"frames": 0, "learner_updates": 0, "weight_pushes": 0,
-                         "wall_seconds": 0.0, "evaluations": 0}
+                         "wall_seconds": 0.0, "evaluations": 0, "frames_to_50pct": math.nan}
         self.episodes = EpisodeLog(run.path / "episodes.csv")
         self._sums: dict = {}
         self._lags: list[torch.Tensor] = []
@@ -186,7 +186,7 @@ class RLTrainer:
                         run_dir=self.run.path, frames_per_batch=cfg.frames_per_batch)
         progress = Progress(self, enabled=cfg.progress)
         self._session_start = self._last_eval = time.monotonic()
-        self.nodes, result = nodes, {}
+        self._rate_frames, result = self.counters["frames"], {}
         try:
             for batch in nodes.start().batches():
                 self.episodes.add(batch, self.counters["frames"])
@@ -231,6 +231,12 @@ class RLTrainer:
                     or (cfg.learner_updates and c["learner_updates"] >= cfg.learner_updates))
 
     # -- evaluation -------------------------------------------------------------------------
+    def _rate(self, eval_started: float) -> float:
+        """Frames per wall-clock second collected since the last evaluation (without it)."""
+        frames = self.counters["frames"] - self._rate_frames
+        self._rate_frames = self.counters["frames"]
+        return round(frames / max(eval_started - self._last_eval, 1e-6), 1)
+
     def _lag_stats(self) -> dict:
         lags, self._lags = (torch.cat(self._lags) if self._lags else torch.zeros(0)), []
         if not lags.numel():
@@ -243,16 +249,22 @@ class RLTrainer:
         cfg, index = self.config, self.counters["evaluations"]
         video = self.run.path / "videos" / f"eval-{index:03d}.mp4" if cfg.eval.video else None
         options = {**cfg.env_options(), "depth": False}
+        started = time.monotonic()
         metrics = evaluate_agent(
             self.make_agent(), options, suite=cfg.world.test_suite,
             textures=cfg.world.textures, seed=EVAL_SEED + cfg.seed,
             layouts=range(cfg.eval.layouts) if cfg.eval.layouts else None,
             episodes_per_layout=cfg.eval.episodes, video_path=video)
+        if math.isnan(self.counters["frames_to_50pct"]) and metrics["success"] >= 0.5:
+            self.counters["frames_to_50pct"] = float(self.counters["frames"])
         row = {"evaluation": index, "frames": self.counters["frames"],
+               "frames_to_50pct": self.counters["frames_to_50pct"],
                "train_episodes": len(self.episodes.returns),
                "learner_updates": self.counters["learner_updates"],
                "weight_pushes": self.counters["weight_pushes"],
-               "wall_seconds": round(self.elapsed(), 1), **self._lag_stats(),
+               "wall_seconds": round(self.elapsed(), 1),
+               "eval_seconds": round(time.monotonic() - started, 1),
+               "frames_per_second": self._rate(started), **self._lag_stats(),
                **self.episodes.window(), "reward_curve_std": self.episodes.curve_std(),
                **self.extra_columns(), **self._train_means(),
                **{k: float(v) for k, v in metrics.items()}}

@@ -25,6 +25,7 @@ PER_ALGO = {
     "ppo": {"world.image_size": "24,32", "onpolicy.batches": "2", "onpolicy.epochs": "2"},
     "a3c": {"world.image_size": "24,32"},
 }
+WEIGHTS = {"dqn": "loss", "ppo": "network", "a3c": "network"}  # checkpoint entry
 SCALAR_BYTES = sum(torch.empty(0, dtype=d).element_size() for d in SCALARS.values())
 
 
@@ -37,12 +38,17 @@ def tiny_run(tmp_path, algo, **extra):
 @pytest.mark.parametrize("algo", RL_ALGOS)
 def test_algo_trains_evaluates_writes_artefacts_and_resumes(tmp_path, algo):
     run = tiny_run(tmp_path, algo)
-    first = make_trainer(run).train()
+    trainer = make_trainer(run)
+    initial = {k: v.clone() for k, v in trainer.state()[WEIGHTS[algo]].items()}
+    first = trainer.train()
     assert first["learner_updates"] == 8 and first["frames"] > 0
+    saved = torch.load(run.checkpoint_path, weights_only=False)[WEIGHTS[algo]]
+    assert any(not torch.equal(saved[k], v) for k, v in initial.items())  # it learned
     assert set(METRICS) | {"return", "return_std", "reward_curve_std"} <= set(first)
     assert 0.0 <= first["success"] <= 1.0 and first["episodes"] == 2
     assert first["train_episodes"] >= 1 and math.isfinite(first["reward_curve_std"])
     assert 0 <= first["policy_lag_mean"] <= first["policy_lag_max"]
+    assert first["frames_per_second"] > 0 and "frames_to_50pct" in first
     for name in ("config.json", "metrics.csv", "episodes.csv", "checkpoints/last.pt",
                  "figures/figure-frames.png", "figures/figure-episodes.png"):
         assert (run.path / name).exists(), name
