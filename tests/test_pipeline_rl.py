@@ -7,13 +7,19 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs.transforms import Transform
+
+from collectors import AgentNodeError
+from losses import make_egreedy_policy, make_q_network
 
 from pipeline.__main__ import main, make_trainer
 from pipeline.config import ConfigError
 from pipeline.evaluate import METRICS, NetAgent, evaluate_agent
 from pipeline.figures import read_metrics
 from pipeline.frame_replay import SCALARS, FrameReplay
+from pipeline.rl_common import NavEnvFactory
 from pipeline.rl_config import RL_ALGOS, make_rl_config, rl_help_text
+from pipeline.rl_nodes import EvalModePolicy, RLNodes
 from pipeline.rundir import RunDir
 
 TINY = {"frames_per_batch": "16", "world.time_limit": "3", "eval.every_minutes": "10",
@@ -203,3 +209,37 @@ def test_evaluate_agent_seeds_several_episodes_per_layout():
                                                   "layouts": (corridor,)}, episodes_per_layout=3)
     assert result["episodes"] == 3 and result["success"] == 1.0
     assert result["return"] == pytest.approx(10.0) and result["return_std"] == 0.0
+
+
+# -- collector workers ---------------------------------------------------------------------
+class FailAtStep(Transform):
+    """Test fault: raise at the ``step``-th env step."""
+
+    def __init__(self, step):
+        super().__init__()
+        self.step, self.count = step, 0
+
+    def _step(self, tensordict, next_tensordict):
+        self.count += 1
+        if self.count >= self.step:
+            raise RuntimeError("injected failure")
+        return next_tensordict
+
+
+class Faulty:
+    def __call__(self):
+        return FailAtStep(20)
+
+
+def test_a_failing_worker_stops_the_batches_with_its_traceback(tmp_path):
+    factory = NavEnvFactory("course-train", "static", {"image_size": (16, 16), "depth": False},
+                            Faulty())
+    policy = EvalModePolicy(make_egreedy_policy(make_q_network(in_hw=(16, 16))))
+    nodes = RLNodes(factory, policy, num_nodes=2, run_dir=tmp_path, frames_per_batch=8)
+    try:
+        with pytest.raises(AgentNodeError, match="injected failure") as failure:
+            for _ in nodes.start().batches():
+                pass
+    finally:
+        nodes.shutdown()
+    assert "test_pipeline_rl.py" in failure.value.worker_traceback
