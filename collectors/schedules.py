@@ -99,23 +99,39 @@ class Schedule:
 
 
 class MinDaggerSchedule(Schedule):
-    """MinDagger: α = decay^t with t the runs this node has finished (seed 000 §5).
+    """MinDagger: α = decay^t (seed 000 §5).
 
     Args:
-        decay: per-run decay of α (0.975 in seed 000).
+        decay: decay of α per step of ``t`` (0.975 in seed 000).
+        pass_runs: what ``t`` counts. ``None``: the runs this node has finished. ``N``: passes
+            through a training set of ``N`` mazes, i.e. runs finished over all nodes ``// N``
+            -- seed 000 decays α per iteration through its 20 training mazes (Figure 5's x
+            axis), so after 30 iterations π_t still drives about half the steps.
         max_nodes: see :class:`Schedule`.
     """
 
     name = "mindagger"
 
-    def __init__(self, decay: float = 0.975, max_nodes: int = DEFAULT_MAX_NODES):
+    def __init__(self, decay: float = 0.975, max_nodes: int = DEFAULT_MAX_NODES,
+                 pass_runs: int | None = None):
         if not 0.0 < decay <= 1.0:
             raise ValueError(f"decay must be in (0, 1], got {decay}.")
+        if pass_runs is not None and int(pass_runs) < 1:
+            raise ValueError(f"pass_runs must be >= 1 (runs per pass) or None, got {pass_runs}.")
         super().__init__(max_nodes)
-        self.decay = float(decay)
+        self.decay, self.pass_runs = float(decay), pass_runs
 
     def value(self, t: int) -> float:
         return self.decay ** t
+
+    def start_run(self, node: int = 0) -> tuple[int, float]:
+        """Begin a run on ``node``: ``(t, α)`` with ``t`` as ``pass_runs`` defines it."""
+        if self.pass_runs is None:
+            return super().start_run(node)
+        node = self._check_node(node)
+        t = int(self.runs.sum()) // int(self.pass_runs)
+        self.runs[node] += 1
+        return t, float(self.value(t))
 
 
 class DaggerSchedule(Schedule):

@@ -96,6 +96,7 @@ def _free(grid, rng, count):
 #: The fixed seeds of the shipped suites (train and test never share a seed).
 SUITE_SEEDS = {
     "course-train": [(course, 1000 + i) for i in range(20)],
+    "course-train-200": [(course, 20000 + i) for i in range(200)],
     "course-test": [(course, 5000 + i) for i in range(10)],
     "labmaze-static": [(labmaze_layout, 1)],
 }

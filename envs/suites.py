@@ -10,8 +10,10 @@ File format (``envs/suites/<name>.txt``)::
     *******
 
 A layout block runs from its ``===`` line to the next one. Without a ``demo:`` line the
-shortest hazard-free path is used. Suites shipped: ``course-train`` (20 layouts),
-``course-test`` (10, never used for training) and ``labmaze-static`` (1).
+shortest hazard-free path is used. Suites shipped: ``course-train`` (20 layouts, seed 000's
+training set size), ``course-train-200`` (200 more courses from the same generator, for
+training that must generalise), ``course-test`` (10, never used for training) and
+``labmaze-static`` (1).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 from envs.layout import Layout, parse_layout
 
 SUITE_DIR = Path(__file__).with_name("suites")
-SUITES = ("course-train", "course-test", "labmaze-static")
+SUITES = ("course-train", "course-train-200", "course-test", "labmaze-static")
 
 
 def suite_path(name: str) -> Path:

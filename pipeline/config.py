@@ -41,7 +41,11 @@ class TrainConfig:
     # -- agent nodes and dataset ----------------------------------------------------------------
     nodes: int = _opt(2, "agent-node worker processes")
     capacity: int = _opt(200_000, "maximum states in the dataset (memmap, oldest overwritten)")
-    alpha_decay: float = _opt(0.975, "MinDagger: alpha = alpha_decay ** runs of the node")
+    alpha_decay: float = _opt(0.975, "MinDagger: alpha = alpha_decay ** t, t = passes "
+                              "through the training mazes (see alpha_pass_runs)")
+    alpha_pass_runs: int = _opt(20, "MinDagger: agent runs (all nodes) per pass, i.e. per step "
+                                "of t (seed 000: its 20 training mazes); 0 = t counts each "
+                                "node's own runs")
     beta0: float = _opt(0.9, "DAgger: initial beta")
     beta_decay: float = _opt(0.95, "DAgger: beta = beta0 * beta_decay ** trajectories")
     entropy_threshold: float = _opt(0.9, "Deep Active DAgger: entropy (nats) above which pi_t "
@@ -52,6 +56,8 @@ class TrainConfig:
     optimizer: str = _opt("adam", "'adam' or 'sgd'", ("adam", "sgd"))
     weight_decay: float = _opt(0.0, "L2 weight decay")
     dropout: float = _opt(0.1, "spatial dropout of the network")
+    mirror: bool = _opt(False, "augment: mirror half of each batch left-right, swapping the "
+                        "turn labels (the worlds are mirror-symmetric)")
     updates_per_push: int = _opt(25, "learner updates between two weight pushes to the nodes")
     min_dataset: int = _opt(64, "states needed before the learner starts")
     learner_threads: int = _opt(1, "torch threads of the learner process")
@@ -138,7 +144,7 @@ def validate(config: TrainConfig) -> None:
     for name in positive:
         if getattr(config, name) < 1:
             raise ConfigError(f"option {name}={getattr(config, name)} must be at least 1")
-    for name in ("minutes", "agent_runs", "learner_updates", "eval_layouts"):
+    for name in ("alpha_pass_runs", "minutes", "agent_runs", "learner_updates", "eval_layouts"):
         if getattr(config, name) < 0:
             raise ConfigError(f"option {name}={getattr(config, name)} must be >= 0 (0 = no limit)")
     if not (config.minutes or config.agent_runs or config.learner_updates):

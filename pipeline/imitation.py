@@ -20,6 +20,7 @@ import envs
 from collectors import KeepAll, MixturePolicy, algorithm_parts, make_agent_nodes, make_dataset
 from collectors.dataset import save_dataset
 from losses import NLLLoss, Seed000Net, make_seed000_policy
+from pipeline.augment import mirror_half
 from pipeline.config import TrainConfig
 from pipeline.progress import Progress
 from pipeline.rundir import RunDir
@@ -36,7 +37,8 @@ ALGORITHM_PARTS = {
 
 def schedule_and_filter(config: TrainConfig):
     name, keep_all = ALGORITHM_PARTS[config.algo]
-    kwargs = {"mindagger": {"decay": config.alpha_decay},
+    kwargs = {"mindagger": {"decay": config.alpha_decay,
+                            "pass_runs": config.alpha_pass_runs or None},
               "dagger": {"beta0": config.beta0, "gamma": config.beta_decay},
               "deep_active_dagger": {"threshold": config.entropy_threshold}}.get(name, {})
     schedule, write_filter = algorithm_parts(name, **kwargs)
@@ -60,6 +62,7 @@ class ImitationTrainer:
                                     capacity=cfg.capacity, seed=cfg.seed)
         self.counters = {"learner_updates": 0, "wall_seconds": 0.0, "evaluations": 0}
         self._train_sums: dict = {}
+        self._augment_rng = torch.Generator().manual_seed(cfg.seed)
         self._restore()
         self.policy = MixturePolicy(self.net, self.schedule, seed=cfg.seed,
                                     speed=cfg.speed_action)
@@ -117,6 +120,8 @@ class ImitationTrainer:
     def learner_step(self) -> dict:
         self.net.train()
         batch = self.dataset.sample(self.config.batch_size)
+        if self.config.mirror:
+            mirror_half(batch, self._augment_rng)
         out = self.loss(batch)
         self.optimiser.zero_grad(set_to_none=True)
         out["loss_nll"].backward()

@@ -41,6 +41,16 @@ def test_mindagger_alpha_is_0975_to_the_runs_finished_per_node():
     assert schedule.runs_finished(0) == 30
 
 
+def test_mindagger_alpha_can_decay_per_pass_through_the_training_mazes():
+    schedule = MinDaggerSchedule(pass_runs=4)
+    runs = [schedule.start_run(node=k % 2) for k in range(12)]  # two nodes take turns
+    assert [t for t, _ in runs] == [0] * 4 + [1] * 4 + [2] * 4
+    assert [a for _, a in runs] == pytest.approx([0.975 ** (k // 4) for k in range(12)])
+    assert schedule.runs_finished(0) == schedule.runs_finished(1) == 6
+    with pytest.raises(ValueError, match="pass_runs"):
+        MinDaggerSchedule(pass_runs=0)
+
+
 def test_dagger_beta_decays_after_each_trajectory():
     schedule = DaggerSchedule()
     betas = [schedule.start_run()[1] for _ in range(50)]

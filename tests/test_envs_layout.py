@@ -60,8 +60,8 @@ def test_recorded_demo_is_kept():
     assert parse_layout(GOOD, demo=demo).demo == tuple(demo)
 
 
-@pytest.mark.parametrize("suite, count", [("course-train", 20), ("course-test", 10),
-                                          ("labmaze-static", 1)])
+@pytest.mark.parametrize("suite, count", [("course-train", 20), ("course-train-200", 200),
+                                          ("course-test", 10), ("labmaze-static", 1)])
 def test_shipped_suites(suite, count):
     layouts = load_suite(suite)
     assert len(layouts) == count
@@ -69,7 +69,8 @@ def test_shipped_suites(suite, count):
 
 
 def test_train_and_test_courses_are_disjoint():
-    train = {lay.text() for lay in load_suite("course-train")}
+    train = {lay.text() for name in ("course-train", "course-train-200")
+             for lay in load_suite(name)}
     assert not train & {lay.text() for lay in load_suite("course-test")}
 
 

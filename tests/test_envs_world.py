@@ -130,6 +130,7 @@ def success_rate(suite, textures, layouts, expert="demo"):
 
 
 @pytest.mark.parametrize("suite, layouts", [("course-train", range(0, 20, 4)),
+                                            ("course-train-200", range(7, 200, 40)),
                                             ("course-test", range(0, 10, 2))])
 @pytest.mark.parametrize("textures", ["static", "random"])
 def test_training_policy_solves_a_sample_of_each_suite(suite, layouts, textures):
