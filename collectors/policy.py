@@ -17,6 +17,26 @@ OUT_KEYS = ("logits", "probs", "entropy", "learner_action", "action", "expert_us
             "disagree", "episode_id", "acting_version")
 
 
+#: Turn actions (envs: 2 = turn left, 3 = turn right) and the opposite of each.
+OPPOSITE_TURN = torch.tensor([-1, -1, 3, 2])
+
+
+def forbid_turn_reversal(logits: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:
+    """``logits`` with the turn opposite to ``last_action`` ruled out (set to -inf).
+
+    A turn reversed on the very next step (left then right, or right then left) undoes the
+    previous step: a reactive network that does it at two neighbouring headings is stuck in a
+    two-step cycle for the rest of the episode. pi_t almost never does it (its forward band of
+    +-15 degrees is wider than one 17-degree turn step), so ruling it out removes only the
+    cycle. ``last_action``: the action executed before, ``-1`` at the start of a run.
+    """
+    opposite = OPPOSITE_TURN.to(logits.device)[last_action.clamp_min(0).long()]
+    opposite = torch.where(last_action >= 0, opposite, torch.full_like(opposite, -1))
+    ruled_out = torch.nn.functional.one_hot(opposite.clamp_min(0), logits.shape[-1]).bool()
+    ruled_out &= (opposite >= 0).unsqueeze(-1)
+    return logits.masked_fill(ruled_out, float("-inf"))
+
+
 class _Hidden:
     """Holds the acting copy of the learner outside ``nn.Module`` registration.
 
@@ -58,11 +78,13 @@ class MixturePolicy(TensorDictModuleBase):
         seed: seed of the per-step draws; each node draws from its own generator seeded
             with ``(seed, node_id)``.
         speed: also write ``"speed"`` (for envs made with ``speed_action=True``).
+        no_reversal: the learner never takes the turn opposite to the action executed on the
+            previous step of the run (see :func:`forbid_turn_reversal`).
         pixels_key: observation key fed to the learner.
     """
 
     def __init__(self, learner: nn.Module, schedule: Schedule | None = None, *, seed: int = 0,
-                 speed: bool = False, pixels_key: str = "pixels"):
+                 speed: bool = False, pixels_key: str = "pixels", no_reversal: bool = False):
         super().__init__()
         if not isinstance(learner, nn.Module):
             raise TypeError(f"learner must be an nn.Module mapping pixels to logits, got "
@@ -70,6 +92,8 @@ class MixturePolicy(TensorDictModuleBase):
         self.learner = learner
         self.schedule = schedule if schedule is not None else MinDaggerSchedule()
         self.seed, self.speed, self.pixels_key = int(seed), bool(speed), pixels_key
+        self.no_reversal = bool(no_reversal)
+        self._last_action: torch.Tensor | None = None
         self.in_keys = [pixels_key, "expert_action"]
         self.out_keys = list(OUT_KEYS) + (["speed"] if speed else [])
         self._acting = _Hidden()
@@ -120,6 +144,18 @@ class MixturePolicy(TensorDictModuleBase):
             version = -1 if not isinstance(version, torch.Tensor) else int(version.reshape(-1)[0])
             self.start_run(node, version)
 
+    def _decide(self, logits: torch.Tensor, is_init) -> torch.Tensor:
+        """The learner's action: argmax, with ``no_reversal`` never the opposite of the turn
+        executed on the previous step of the same run."""
+        if not self.no_reversal:
+            return logits.argmax(-1)
+        last = self._last_action
+        if last is None or last.shape != logits.shape[:-1]:
+            last = torch.full(logits.shape[:-1], -1, dtype=torch.int64)
+        if is_init is not None:
+            last = torch.where(is_init.reshape(last.shape), torch.full_like(last, -1), last)
+        return forbid_turn_reversal(logits, last).argmax(-1)
+
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         expert = tensordict.get("expert_action", None)
@@ -132,10 +168,11 @@ class MixturePolicy(TensorDictModuleBase):
         t, alpha, version = self._run
         logits = self._logits(tensordict)
         probs = logits.softmax(-1)
-        learner_action = logits.argmax(-1)
+        learner_action = self._decide(logits, tensordict.get("is_init", None))
         expert = expert.reshape(learner_action.shape).to(learner_action.dtype)
         expert_used = self.schedule.expert_mask(alpha, probs, self._node_generator(node))
         action = torch.where(expert_used, expert, learner_action)
+        self._last_action = action.clone()
         out = {"logits": logits, "probs": probs, "entropy": policy_entropy(probs),
                "learner_action": learner_action, "action": action, "expert_used": expert_used,
                "disagree": learner_action != expert,

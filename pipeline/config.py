@@ -35,11 +35,16 @@ class TrainConfig:
     crop_bottom: bool = _opt(True, "keep the bottom half of the view (seed 000: 60x160 of 120x160)")
     textures: str = _opt("static", "'static' or 'random' wall/floor textures (training and eval)",
                          ("static", "random"))
-    train_suite: str = _opt("course-train", "layouts the agent nodes train on")
+    train_suite: str = _opt("course-train-200", "layouts the agent nodes train on (seed 000 "
+                            "used 20: 'course-train')")
     test_suite: str = _opt("course-test", "held-out layouts for evaluation (never trained on)")
     speed_action: bool = _opt(False, "drive at the softmax probability of the chosen action")
+    no_reversal: bool = _opt(True, "the network never turns left right after turning right "
+                             "(or the reverse), in the nodes and in evaluation: pi_t does so "
+                             "in 3 of 3,840 steps; it removes two-step left/right cycles")
     # -- agent nodes and dataset ----------------------------------------------------------------
-    nodes: int = _opt(2, "agent-node worker processes")
+    nodes: int = _opt(1, "agent-node worker processes (on 2 CPUs one node leaves the learner "
+                      "a core; raise it with more cores)")
     capacity: int = _opt(200_000, "maximum states in the dataset (memmap, oldest overwritten)")
     alpha_decay: float = _opt(0.975, "MinDagger: alpha = alpha_decay ** t, t = passes "
                               "through the training mazes (see alpha_pass_runs)")
@@ -52,17 +57,19 @@ class TrainConfig:
                                     "takes over and the state is kept")
     # -- learner ----------------------------------------------------------------------------
     batch_size: int = _opt(64, "states per learner update")
-    lr: float = _opt(1e-3, "learning rate")
+    lr: float = _opt(1e-3, "learning rate at the start")
+    lr_final: float = _opt(0.1, "learning rate at the end of the budget, as a fraction of lr "
+                           "(cosine decay over the budget; 1 = constant)")
     optimizer: str = _opt("adam", "'adam' or 'sgd'", ("adam", "sgd"))
     weight_decay: float = _opt(0.0, "L2 weight decay")
     dropout: float = _opt(0.1, "spatial dropout of the network")
-    mirror: bool = _opt(False, "augment: mirror half of each batch left-right, swapping the "
+    mirror: bool = _opt(True, "augment: mirror half of each batch left-right, swapping the "
                         "turn labels (the worlds are mirror-symmetric)")
     updates_per_push: int = _opt(25, "learner updates between two weight pushes to the nodes")
     min_dataset: int = _opt(64, "states needed before the learner starts")
     learner_threads: int = _opt(1, "torch threads of the learner process")
     # -- budget (the first one reached ends the run) -------------------------------------------
-    minutes: float = _opt(15.0, "wall-clock budget in minutes (0 = no limit)")
+    minutes: float = _opt(17.0, "wall-clock budget in minutes (0 = no limit)")
     agent_runs: int = _opt(0, "budget in finished agent runs over all nodes (0 = no limit)")
     learner_updates: int = _opt(0, "budget in learner updates (0 = no limit)")
     # -- evaluation, logs, checkpoints ----------------------------------------------------------
@@ -149,6 +156,8 @@ def validate(config: TrainConfig) -> None:
             raise ConfigError(f"option {name}={getattr(config, name)} must be >= 0 (0 = no limit)")
     if not (config.minutes or config.agent_runs or config.learner_updates):
         raise ConfigError("no budget: set minutes, agent_runs or learner_updates above 0")
+    if not 0.0 <= config.lr_final <= 1.0:
+        raise ConfigError(f"option lr_final={config.lr_final} must be in [0, 1] (a fraction of lr)")
     if config.lr <= 0 or config.eval_every_minutes <= 0:
         raise ConfigError("options lr and eval_every_minutes must be positive")
     if len(config.image_size) != 2 or min(config.image_size) < 8:

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from collectors.policy import forbid_turn_reversal
 from envs.core import NavConfig, NavTask
 from pipeline.video import EpisodeVideo
 
@@ -78,8 +79,13 @@ def _device(net: nn.Module) -> torch.device:
     return tensor.device if tensor is not None else torch.device("cpu")
 
 
-def decide(net: nn.Module, pixels: np.ndarray, device=None) -> tuple[int, float]:
+def decide(net: nn.Module, pixels: np.ndarray, device=None,
+           last_action: torch.Tensor | None = None) -> tuple[int, float]:
     """The network's action (argmax of its logits) and that action's softmax probability.
+
+    With ``last_action`` (shape (1,), -1 at the start) the turn opposite to it is ruled out
+    (:func:`collectors.policy.forbid_turn_reversal`), as the agent nodes do with
+    ``no_reversal``.
 
     ``pixels`` is one uint8 (H, W, 3) view; ``net`` maps (B, H, W, 3) uint8 to (B, 4) logits.
     Call under ``torch.no_grad()`` with the network in eval mode (``evaluate`` does).
@@ -98,24 +104,30 @@ def decide(net: nn.Module, pixels: np.ndarray, device=None) -> tuple[int, float]
     probs = torch.softmax(logits.float(), dim=-1)[0]
     if not torch.isfinite(probs).all():
         raise ValueError("the network returned non-finite logits; check its weights")
-    action = int(torch.argmax(probs))
+    choice = probs if last_action is None else forbid_turn_reversal(logits.float(), last_action)[0]
+    action = int(torch.argmax(choice))
     return action, float(probs[action])
 
 
 class NetAgent:
     """The greedy agent of a network mapping uint8 pixels (B, H, W, 3) to (B, 4) logits."""
 
-    def __init__(self, net: nn.Module):
+    def __init__(self, net: nn.Module, no_reversal: bool = False):
         if not isinstance(net, nn.Module):
             raise TypeError(f"net must be a torch.nn.Module mapping pixels to logits, got "
                             f"{type(net).__name__}")
-        self.module, self.device = net, _device(net)
+        self.module, self.device, self.no_reversal = net, _device(net), bool(no_reversal)
+        self._last = -1
 
     def reset(self, seed: int | None = None) -> None:
-        """Start an episode (a feed-forward network keeps no state)."""
+        """Start an episode (the network keeps no state; the agent forgets its last action)."""
+        self._last = -1
 
     def act(self, obs: dict, reward: float = 0.0) -> tuple[int, float]:
-        return decide(self.module, obs["pixels"], self.device)
+        last = torch.tensor([self._last]) if self.no_reversal else None
+        action, prob = decide(self.module, obs["pixels"], self.device, last)
+        self._last = action
+        return action, prob
 
 
 def run_episode(task: NavTask, net, layout: int, recorder=None, seed: int | None = None
@@ -190,7 +202,8 @@ def _restore(net: nn.Module, modes: list[bool]) -> None:
 
 
 def evaluate(net: nn.Module, env_options: dict, *, suite: str = "course-test",
-             textures: str = "static", seed: int = 0, layouts=None, video_path=None) -> dict:
+             textures: str = "static", seed: int = 0, layouts=None, video_path=None,
+             no_reversal: bool = False) -> dict:
     """Held-out evaluation of ``net`` driving alone (alpha = 0), one episode per layout.
 
     Args:
@@ -207,6 +220,8 @@ def evaluate(net: nn.Module, env_options: dict, *, suite: str = "course-test",
         layouts: indices of the layouts to drive (default: all of them, in order).
         video_path: if given, the first evaluated layout's episode is written there as MP4
             (see :mod:`pipeline.video`).
+        no_reversal: never take the turn opposite to the previous action (as the agent nodes
+            of a run with ``no_reversal=true`` do).
 
     Returns:
         floats: ``success`` (rate), ``distance`` (mean geodesic metres to the goal at episode
@@ -214,7 +229,7 @@ def evaluate(net: nn.Module, env_options: dict, *, suite: str = "course-test",
         of all the network's decisions equal to pi_t's label), ``episode_length`` (mean
         steps), ``spl`` (mean of S * l / max(p, l)), ``death_rate``, ``episodes``.
     """
-    agent = NetAgent(net)
+    agent = NetAgent(net, no_reversal)
     return summarise(_drive(agent, env_options, suite, textures, seed, layouts, 1, video_path))
 
 

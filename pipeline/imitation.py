@@ -12,6 +12,7 @@ Algorithms differ only by configuration -- the nodes' schedule and the dataset's
 from __future__ import annotations
 
 import functools
+import math
 import time
 
 import torch
@@ -65,7 +66,7 @@ class ImitationTrainer:
         self._augment_rng = torch.Generator().manual_seed(cfg.seed)
         self._restore()
         self.policy = MixturePolicy(self.net, self.schedule, seed=cfg.seed,
-                                    speed=cfg.speed_action)
+                                    speed=cfg.speed_action, no_reversal=cfg.no_reversal)
         self.logger = run.make_logger()
 
     def _restore(self) -> None:
@@ -123,6 +124,8 @@ class ImitationTrainer:
         if self.config.mirror:
             mirror_half(batch, self._augment_rng)
         out = self.loss(batch)
+        for group in self.optimiser.param_groups:
+            group["lr"] = self.learning_rate()
         self.optimiser.zero_grad(set_to_none=True)
         out["loss_nll"].backward()
         self.optimiser.step()
@@ -145,12 +148,23 @@ class ImitationTrainer:
     def agent_runs(self) -> int:
         return int(self.schedule.runs.sum())
 
-    def budget_spent(self) -> bool:
+    def budget_fraction(self) -> float:
+        """How much of the budget is spent, in [0, 1]: the largest share over the budgets set."""
         cfg = self.config
-        return bool((cfg.minutes and self.elapsed() >= 60 * cfg.minutes)
-                    or (cfg.agent_runs and self.agent_runs() >= cfg.agent_runs)
-                    or (cfg.learner_updates and self.counters["learner_updates"]
-                        >= cfg.learner_updates))
+        shares = [self.elapsed() / (60 * cfg.minutes) if cfg.minutes else 0.0,
+                  self.agent_runs() / cfg.agent_runs if cfg.agent_runs else 0.0,
+                  self.counters["learner_updates"] / cfg.learner_updates
+                  if cfg.learner_updates else 0.0]
+        return min(1.0, max(shares))
+
+    def budget_spent(self) -> bool:
+        return self.budget_fraction() >= 1.0
+
+    def learning_rate(self) -> float:
+        """Cosine decay from ``lr`` to ``lr * lr_final`` over the budget."""
+        cfg = self.config
+        cosine = 0.5 * (1.0 + math.cos(math.pi * self.budget_fraction()))
+        return cfg.lr * (cfg.lr_final + (1.0 - cfg.lr_final) * cosine)
 
     # -- evaluation -------------------------------------------------------------------------
     def evaluate_and_log(self, nodes) -> dict:
@@ -163,7 +177,7 @@ class ImitationTrainer:
         layouts = range(cfg.eval_layouts) if cfg.eval_layouts else None
         metrics = evaluate(self.net, cfg.env_options(), suite=cfg.test_suite,
                            textures=cfg.textures, seed=cfg.seed, layouts=layouts,
-                           video_path=video)
+                           video_path=video, no_reversal=cfg.no_reversal)
         stats = nodes.stats()
         row = {"evaluation": index, "agent_runs": self.agent_runs(),
                "dataset_size": stats["dataset_size"],

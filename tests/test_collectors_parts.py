@@ -214,3 +214,39 @@ def test_a_tensordict_module_learner_such_as_the_seed000_policy_works():
         expected = learner(data.select("pixels").clone())["logits"]
     assert torch.allclose(out["logits"], expected, atol=1e-6)
     assert torch.equal(out["action"], expected.argmax(-1))
+
+
+class AlternatingTurns(nn.Module):
+    """Bright view -> prefers left, dark view -> prefers right; forward second, reverse last."""
+
+    def forward(self, pixels):
+        bright = (pixels.float().mean((1, 2, 3)) > 127).float()
+        return torch.stack([torch.ones_like(bright), -torch.ones_like(bright),
+                            2 * bright, 2 * (1 - bright)], -1)
+
+
+def test_no_reversal_breaks_the_two_step_left_right_cycle():
+    views = [torch.full((1, 4, 4, 3), 255 if k % 2 == 0 else 0, dtype=torch.uint8)
+             for k in range(6)]
+
+    def drive(no_reversal, restart_at=None):
+        policy = MixturePolicy(AlternatingTurns(), DaggerSchedule(beta0=0.0),
+                               no_reversal=no_reversal)
+        actions = []
+        for k, pixels in enumerate(views):
+            step = TensorDict(pixels=pixels, expert_action=torch.zeros(1, dtype=torch.int64),
+                              is_init=torch.tensor([k in (0, restart_at)]), batch_size=[1])
+            actions.append(int(policy(step)["action"]))
+        return actions
+
+    assert drive(False) == [2, 3, 2, 3, 2, 3]          # left, right, left, right: stuck
+    assert drive(True) == [2, 0, 2, 0, 2, 0]           # the reversal becomes forward
+    assert drive(True, restart_at=3) == [2, 0, 2, 3, 0, 3]  # a new run forgets the last turn
+
+
+def test_forbid_turn_reversal_masks_only_the_opposite_turn():
+    from collectors.policy import forbid_turn_reversal
+    masked = forbid_turn_reversal(torch.zeros(5, 4), torch.tensor([-1, 0, 1, 2, 3]))
+    assert torch.isinf(masked).tolist() == [[False] * 4, [False] * 4, [False] * 4,
+                                            [False, False, False, True],
+                                            [False, False, True, False]]

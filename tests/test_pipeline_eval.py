@@ -183,3 +183,21 @@ def test_video_draws_the_path_and_the_agent(tmp_path):
     # path from the spawn centre (x = 48 px) eastwards along row 1 (y = 48 px)
     assert magenta.sum() > 30 and abs(np.median(rows) - 48) < 4 and cols.min() < 56
     assert read_video(tmp_path / "a.mp4")[0] == video.frames == 9
+
+
+def test_net_agent_with_no_reversal_never_undoes_its_last_turn():
+    from pipeline.evaluate import NetAgent
+
+    class Flip(nn.Module):  # bright view: left, dark view: right; forward second
+        def forward(self, pixels):
+            bright = float(pixels.float().mean() > 127)
+            return torch.tensor([[1.0, -1.0, 2 * bright, 2 * (1 - bright)]])
+
+    views = [{"pixels": np.full((4, 4, 3), 255 * (k % 2 == 0), np.uint8)} for k in range(4)]
+    for no_reversal, expected in ((False, [LEFT, RIGHT, LEFT, RIGHT]),
+                                  (True, [LEFT, FORWARD, LEFT, FORWARD])):
+        agent = NetAgent(Flip(), no_reversal=no_reversal)
+        agent.reset()
+        assert [agent.act(v)[0] for v in views] == expected
+        agent.reset()
+        assert agent.act(views[1])[0] == RIGHT  # a new episode starts without a last turn

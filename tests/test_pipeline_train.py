@@ -1,6 +1,7 @@
 """Smoke tests of the imitation pipeline: one per preset, resume, kill -9, bad options."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -36,8 +37,11 @@ def test_preset_trains_evaluates_writes_artefacts_and_resumes(tmp_path, algo):
         assert (run.path / name).exists(), name
     assert list((run.path / "videos").glob("*.mp4")) and list((run.path / "figures").glob("*.png"))
     assert json.loads((run.path / "config.json").read_text())["algo"] == algo
-    size = torch.load(run.checkpoint_path, weights_only=False)["dataset_size"]
+    state = torch.load(run.checkpoint_path, weights_only=False)
+    size = state["dataset_size"]
     assert size > 0
+    cosine = 0.5 * (1 + math.cos(math.pi * 19 / 20))  # the last of 20 updates, lr_final 0.1
+    assert state["optimiser"]["param_groups"][0]["lr"] == pytest.approx(1e-3 * (0.1 + 0.9 * cosine))
 
     resumed = RunDir.open(run.path, {"learner_updates": "30"})
     second = ImitationTrainer(resumed).train()
