@@ -135,11 +135,14 @@ class AgentNodes:
             [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
              for i, s in enumerate(self.seeds)],
             self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
-            max_frames_per_traj=max_steps_per_run, replay_buffer=self.dataset,
-            trajs_per_batch=1, track_policy_version=True, compact_obs=True,
+            max_frames_per_traj=max_steps_per_run, track_policy_version=True,
             init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
             collector_class=_worker.ReportingCollector, weight_sync_schemes={"policy": scheme},
-            auto_register_policy_transforms=False, **collector_kwargs)
+            auto_register_policy_transforms=False, **self._delivery_kwargs(), **collector_kwargs)
+
+    def _delivery_kwargs(self) -> dict:
+        """Where batches go: whole runs, compact, straight into the dataset."""
+        return {"replay_buffer": self.dataset, "trajs_per_batch": 1, "compact_obs": True}
 
     # -- construction helpers -------------------------------------------------------------
     @staticmethod

@@ -18,10 +18,8 @@ from typing import Iterator
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.collectors import MultiAsyncCollector
 
 from collectors import AgentNodes
-from collectors import _worker
 
 
 class EvalModePolicy(TensorDictModuleBase):
@@ -74,16 +72,9 @@ class RLNodes(AgentNodes):
         if int(num_nodes) < 1:
             raise ValueError(f"num_nodes must be at least 1, got {num_nodes}")
 
-    def _spawn(self, env_factory, frames_per_batch, max_steps_per_run, worker_threads, scheme,
-               collector_kwargs) -> MultiAsyncCollector:
-        return MultiAsyncCollector(
-            [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
-             for i, s in enumerate(self.seeds)],
-            self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
-            max_frames_per_traj=max_steps_per_run, track_policy_version=True,
-            init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
-            collector_class=_worker.ReportingCollector, weight_sync_schemes={"policy": scheme},
-            auto_register_policy_transforms=False, **collector_kwargs)
+    def _delivery_kwargs(self) -> dict:
+        """Batches come back to the learner, with their next observations."""
+        return {}
 
     def start(self) -> "RLNodes":
         """Nothing to start: the workers collect while :meth:`batches` is iterated."""
