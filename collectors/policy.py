@@ -17,8 +17,10 @@ OUT_KEYS = ("logits", "probs", "entropy", "learner_action", "action", "expert_us
             "disagree", "episode_id", "acting_version")
 
 
-#: Turn actions (envs: 2 = turn left, 3 = turn right) and the opposite of each.
-OPPOSITE_TURN = torch.tensor([-1, -1, 3, 2])
+#: The actions ruled out after each action, row ``last_action + 1`` (``-1``: no step yet):
+#: turn right (3) after turn left (2), and turn left after turn right.
+REVERSAL_MASK = torch.zeros(5, 4, dtype=torch.bool)
+REVERSAL_MASK[3, 3] = REVERSAL_MASK[4, 2] = True
 
 
 def forbid_turn_reversal(logits: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:
@@ -30,10 +32,7 @@ def forbid_turn_reversal(logits: torch.Tensor, last_action: torch.Tensor) -> tor
     +-15 degrees is wider than one 17-degree turn step), so ruling it out removes only the
     cycle. ``last_action``: the action executed before, ``-1`` at the start of a run.
     """
-    opposite = OPPOSITE_TURN.to(logits.device)[last_action.clamp_min(0).long()]
-    opposite = torch.where(last_action >= 0, opposite, torch.full_like(opposite, -1))
-    ruled_out = torch.nn.functional.one_hot(opposite.clamp_min(0), logits.shape[-1]).bool()
-    ruled_out &= (opposite >= 0).unsqueeze(-1)
+    ruled_out = REVERSAL_MASK.to(logits.device)[last_action.long() + 1]
     return logits.masked_fill(ruled_out, float("-inf"))
 
 

@@ -5,7 +5,7 @@ import os
 
 import pytest
 import torch
-from torch import nn
+from tiny_nets import PixelMeanNet
 from torchrl.envs.transforms import Transform
 
 import envs
@@ -14,15 +14,6 @@ from collectors import (AgentNodeError, AgentNodes, MixturePolicy, algorithm_par
 
 SIZE = (32, 32)
 ENV = functools.partial(envs.make_env, image_size=SIZE, depth=False, time_limit=2.0)
-
-
-class PixelMeanNet(nn.Module):
-    def __init__(self):
-        super().__init__()
-        self.fc = nn.Linear(3, 4)
-
-    def forward(self, pixels):
-        return self.fc(pixels.float().mean((1, 2)) / 255.0)
 
 
 class FailAtStep(Transform):

@@ -5,23 +5,13 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
+from tiny_nets import PixelMeanNet
 from torch import nn
 
 from collectors import (DaggerSchedule, DeepActiveSchedule, DisagreementFilter, EntropyFilter,
                         ExpertSchedule, KeepAll, MinDaggerSchedule, MixturePolicy,
                         algorithm_parts, make_schedule)
 from collectors.schedules import policy_entropy
-
-
-class PixelMeanNet(nn.Module):
-    """pixels (B, H, W, 3) uint8 -> 4 logits."""
-
-    def __init__(self):
-        super().__init__()
-        self.fc = nn.Linear(3, 4)
-
-    def forward(self, pixels):
-        return self.fc(pixels.float().mean((1, 2)) / 255.0)
 
 
 def states(n, seed=0, size=8):
