@@ -10,6 +10,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from envs.actions import NUM_ACTIONS, REVERSAL
 from collectors.schedules import MinDaggerSchedule, Schedule, policy_entropy
 
 #: Keys the policy writes (``"speed"`` only with ``speed=True``).
@@ -19,8 +20,9 @@ OUT_KEYS = ("logits", "probs", "entropy", "learner_action", "action", "expert_us
 
 #: The actions ruled out after each action, row ``last_action + 1`` (``-1``: no step yet):
 #: turn right (3) after turn left (2), and turn left after turn right.
-REVERSAL_MASK = torch.zeros(5, 4, dtype=torch.bool)
-REVERSAL_MASK[3, 3] = REVERSAL_MASK[4, 2] = True
+REVERSAL_MASK = torch.zeros(NUM_ACTIONS + 1, NUM_ACTIONS, dtype=torch.bool)
+for _turn, _undo in REVERSAL.items():
+    REVERSAL_MASK[_turn + 1, _undo] = True
 
 
 def forbid_turn_reversal(logits: torch.Tensor, last_action: torch.Tensor) -> torch.Tensor:

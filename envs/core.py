@@ -12,7 +12,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from envs.experts import CellPolicy, Fields, cell_centre, cell_of, compute_fields, geodesic_distance
-from envs.layout import GOAL, HAZARDS, Layout, MOVES, parse_layout
+from envs.actions import NUM_ACTIONS, describe
+from envs.layout import GOAL, HAZARDS, Layout, parse_layout
 from envs.maze import Maze
 from envs.suites import load_suite
 from envs.world import CELL, Capacity, Motion
@@ -162,9 +163,8 @@ class NavTask:
 
     def step(self, action: int, speed: float = 1.0):
         """Advance one control step: returns (obs, reward, terminated, truncated, info)."""
-        if not 0 <= int(action) < len(MOVES):
-            raise ValueError(f"action={action} is out of range; use 0 forward, 1 reverse, "
-                             "2 turn left, 3 turn right")
+        if not 0 <= int(action) < NUM_ACTIONS:
+            describe(action)  # raises, naming the valid actions
         cfg = self.config
         speed = float(np.clip(speed, 0.0, 1.0)) if cfg.speed_action else 1.0
         self.maze.act(int(action), speed)

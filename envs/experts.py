@@ -19,10 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from envs.actions import FORWARD, TURN_LEFT, TURN_RIGHT
 from envs.layout import WALL, Cell, Layout, descend, distance_field
 
-FORWARD, REVERSE, TURN_LEFT, TURN_RIGHT = range(4)
-ACTION_NAMES = ("forward", "reverse", "turn_left", "turn_right")
 TURN_THRESHOLD = math.radians(15.0)
 
 

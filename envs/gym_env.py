@@ -13,6 +13,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
+from envs.actions import NUM_ACTIONS
 from envs.core import NavConfig, NavTask
 
 
@@ -28,7 +29,7 @@ class NavEnv(gymnasium.Env):
         self.config = NavConfig.from_kwargs(**options)
         self.task = NavTask(self.config)
         self.observation_space = self._observation_space()
-        moves = spaces.Discrete(4)
+        moves = spaces.Discrete(NUM_ACTIONS)
         self.action_space = (spaces.Dict({"action": moves, "speed": spaces.Box(0.0, 1.0, (1,),
                                                                                 np.float32)})
                              if self.config.speed_action else moves)
@@ -42,7 +43,7 @@ class NavEnv(gymnasium.Env):
             obs["depth"] = box(0.0, inf, shapes["depth"])
         obs.update(position=box(-inf, inf, (2,)), heading=box(-np.pi, np.pi, (1,)),
                    velocity=box(-inf, inf, (3,)), geodesic_distance=box(0.0, inf, (1,)),
-                   expert_action=spaces.Discrete(4), geodesic_action=spaces.Discrete(4),
+                   expert_action=spaces.Discrete(NUM_ACTIONS), geodesic_action=spaces.Discrete(NUM_ACTIONS),
                    layout_id=spaces.Discrete(len(self.task.layouts)))
         return spaces.Dict(obs)
 

@@ -8,6 +8,7 @@ import mujoco
 import numpy as np
 
 from envs import textures
+from envs.actions import COMMANDS
 from envs.experts import cell_centre, cell_of
 from envs.layout import APPLE, WALL, Layout
 from envs.render import Camera
@@ -17,7 +18,6 @@ from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TILE_KI
 _RGB_ROLE = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
 _HIDDEN_Z = -5.0
 #: Per action: (forward, turn) velocity command signs.
-_COMMANDS = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
 
 
 class Maze:
@@ -132,7 +132,7 @@ class Maze:
 
     def act(self, action: int, speed: float = 1.0) -> None:
         """Drive one control step with a discrete action and a speed in [0, 1]."""
-        forward, turn = _COMMANDS[action]
+        forward, turn = COMMANDS[action]
         m = self.motion
         v = speed * (m.forward_speed if forward > 0 else m.reverse_speed) * forward
         yaw = self.physics.data.qpos[2]

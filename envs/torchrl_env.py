@@ -19,6 +19,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from envs.actions import NUM_ACTIONS
 from envs.core import NavConfig, NavTask
 
 _FLAGS = ("success", "death", "collision")
@@ -48,14 +49,14 @@ class NavTorchEnv(EnvBase):
             heading=Bounded(-math.pi, math.pi, (1,), dtype=torch.float32),
             velocity=Unbounded((3,), dtype=torch.float32),
             geodesic_distance=Unbounded((1,), dtype=torch.float32),
-            expert_action=Categorical(4, shape=(), dtype=torch.int64),
-            geodesic_action=Categorical(4, shape=(), dtype=torch.int64),
+            expert_action=Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64),
+            geodesic_action=Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64),
             layout_id=Categorical(len(self.task.layouts), shape=(), dtype=torch.int64),
             **{name: flag() for name in _FLAGS})
         if "depth" in shapes:
             obs["depth"] = Unbounded(shapes["depth"], dtype=torch.float32)
         self.observation_spec = obs
-        actions = Composite(action=Categorical(4, shape=(), dtype=torch.int64))
+        actions = Composite(action=Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64))
         if self.config.speed_action:
             actions["speed"] = Bounded(0.0, 1.0, (1,), dtype=torch.float32)
         self.full_action_spec = actions

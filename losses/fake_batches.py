@@ -10,7 +10,8 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-NUM_ACTIONS = 4
+from envs.actions import NUM_ACTIONS
+
 
 
 def _frames(shape, hw, gen) -> dict:

@@ -10,8 +10,10 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
+from envs.actions import MIRRORED
+
 #: Action permutation under a left-right mirror: forward, reverse stay; left <-> right.
-MIRRORED_ACTION = torch.tensor([0, 1, 3, 2])
+MIRRORED_ACTION = torch.tensor(MIRRORED)
 
 
 def mirror_half(batch: TensorDictBase, generator: torch.Generator | None = None, *,

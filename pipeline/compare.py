@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from pipeline import figures
+from pipeline.reporting import figures
 from pipeline.config import IMITATION_ALGOS, make_config
 from pipeline.imitation import ImitationTrainer
 from pipeline.rundir import RunDir

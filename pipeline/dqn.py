@@ -2,7 +2,7 @@
 
 Two worker processes drive epsilon-greedy copies of the Q-network (seed 000's trunk, TorchRL
 ``QValueActor`` + ``EGreedyModule``); every worker batch goes into the frame-once replay
-memory (:class:`pipeline.frame_replay.FrameReplay`), then the learner takes
+memory (:class:`collectors.frame_replay.FrameReplay`), then the learner takes
 ``replay.updates_per_batch`` TD steps on uniform samples (optionally n-step, double DQN),
 updates the target network (hard every ``target.interval`` steps, or soft) and pushes the
 weights -- epsilon included, so the workers follow the linear decay of seed 002 (1.0 -> 1e-4
@@ -18,9 +18,9 @@ import torch
 from losses import Seed000Net, make_dqn_loss, make_egreedy_policy, make_q_network
 from losses import make_target_updater
 from pipeline.evaluate import NetAgent
-from pipeline.frame_replay import FrameReplay
+from collectors.frame_replay import FrameReplay
 from pipeline.rl_common import RLTrainer, clipped_step, make_optimiser
-from pipeline.rl_nodes import EvalModePolicy
+from collectors.rl_nodes import EvalModePolicy
 
 
 class DQNTrainer(RLTrainer):

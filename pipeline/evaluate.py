@@ -21,7 +21,7 @@ from torch import nn
 
 from collectors.policy import forbid_turn_reversal
 from envs.core import NavConfig, NavTask
-from pipeline.video import EpisodeVideo
+from pipeline.reporting.video import EpisodeVideo
 
 #: Keys of ``env_options`` that :func:`evaluate` sets itself (its own arguments win).
 OWN_KEYS = ("suite", "textures", "layout")
@@ -138,7 +138,7 @@ def run_episode(task: NavTask, net, layout: int, recorder=None, seed: int | None
     ``reset(seed)`` and ``act(obs, reward)`` (``reward``: what the step into ``obs`` earned,
     0 after the reset). ``recorder`` (optional) gets ``recorder.add(obs, action, prob)`` for
     every decision and ``recorder.add(obs)`` for the final view (see
-    :class:`pipeline.video.EpisodeVideo`).
+    :class:`pipeline.reporting.video.EpisodeVideo`).
     """
     agent = net if hasattr(net, "act") else NetAgent(net)
     agent.reset(seed)
@@ -219,7 +219,7 @@ def evaluate(net: nn.Module, env_options: dict, *, suite: str = "course-test",
             episode does not depend on which other layouts are evaluated.
         layouts: indices of the layouts to drive (default: all of them, in order).
         video_path: if given, the first evaluated layout's episode is written there as MP4
-            (see :mod:`pipeline.video`).
+            (see :mod:`pipeline.reporting.video`).
         no_reversal: never take the turn opposite to the previous action (as the agent nodes
             of a run with ``no_reversal=true`` do).
 

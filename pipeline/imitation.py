@@ -23,7 +23,7 @@ from collectors.dataset import save_dataset
 from losses import NLLLoss, Seed000Net, make_seed000_policy
 from pipeline.augment import mirror_half
 from pipeline.config import TrainConfig
-from pipeline.progress import Progress
+from pipeline.reporting.progress import Progress
 from pipeline.rundir import RunDir
 
 #: algo -> (collectors algorithm, keep every state?): the algorithm-specific region.
@@ -168,7 +168,7 @@ class ImitationTrainer:
 
     # -- evaluation -------------------------------------------------------------------------
     def evaluate_and_log(self, nodes) -> dict:
-        from pipeline import figures
+        from pipeline.reporting import figures
         from pipeline.evaluate import evaluate
 
         cfg = self.config

@@ -5,14 +5,14 @@
 (:meth:`RLTrainer.learn`, called with every worker batch) and their networks. Reading order
 of :meth:`RLTrainer.train`:
 
-1. start the collector workers (:class:`pipeline.rl_nodes.RLNodes`) with the acting policy;
+1. start the collector workers (:class:`collectors.rl_nodes.RLNodes`) with the acting policy;
 2. for each worker batch: count frames, log finished episodes (``episodes.csv``), record the
    policy lag, ``learn(batch)`` and push the weights when it updated, evaluate every
    ``eval.every_minutes``; stop when the budget is spent;
 3. final evaluation, shutdown, checkpoint (also on Ctrl-C or a worker failure).
 
 The run directory, logger, checkpoints, held-out evaluation, metrics.csv and figures are the
-imitation pipeline's (:mod:`pipeline.rundir`, :mod:`pipeline.evaluate`, :mod:`pipeline.figures`).
+imitation pipeline's (:mod:`pipeline.rundir`, :mod:`pipeline.evaluate`, :mod:`pipeline.reporting.figures`).
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ import numpy as np
 import torch
 
 import envs
-from pipeline import figures
-from pipeline.progress import Progress
-from pipeline.rl_nodes import RLNodes
+from pipeline.reporting import figures
+from pipeline.reporting.progress import Progress
+from collectors.rl_nodes import RLNodes
 from pipeline.rundir import RunDir
 
 #: Evaluation episodes are seeded from here (+ run seed), apart from the workers' seeds.

@@ -78,7 +78,7 @@ class LossOptions:
 
 @dataclass
 class ReplayOptions:
-    """DQN's replay memory: every frame stored once, uint8 (pipeline.frame_replay)."""
+    """DQN's replay memory: every frame stored once, uint8 (collectors.frame_replay)."""
 
     capacity: int = _opt(100_000, "frames kept (memmap under the run directory; oldest "
                          "overwritten)", algos=DQN)

@@ -3,7 +3,7 @@
 Layout::
 
     config.json          the effective configuration of the run
-    metrics.csv          one row per evaluation (see pipeline.figures)
+    metrics.csv          one row per evaluation (see pipeline.reporting.figures)
     logs/                TorchRL logger output (CSV or TensorBoard)
     checkpoints/last.pt  network, optimiser, schedules, node run counters, counters
     dataset/             the memmap MinDagger dataset (collectors.make_dataset)

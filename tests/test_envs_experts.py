@@ -1,6 +1,7 @@
 """The experts' direction fields and their corner-cutting lookahead."""
 
-from envs.experts import FORWARD, TURN_LEFT, TURN_RIGHT, CellPolicy, cell_centre, compute_fields
+from envs.actions import FORWARD, TURN_LEFT, TURN_RIGHT
+from envs.experts import CellPolicy, cell_centre, compute_fields
 from envs.layout import parse_layout
 
 ROOM = parse_layout("*******\n*S....*\n*.....*\n*....G*\n*******")

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from envs.core import NavConfig, NavTask, expert_success
-from envs.experts import FORWARD, TURN_LEFT
+from envs.actions import FORWARD, TURN_LEFT
 from envs.suites import load_suite
 from envs.world import Capacity
 from envs.maze import Maze

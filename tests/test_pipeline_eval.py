@@ -1,4 +1,4 @@
-"""Held-out evaluation (pipeline.evaluate) and its MP4 (pipeline.video) on tiny worlds."""
+"""Held-out evaluation (pipeline.evaluate) and its MP4 (pipeline.reporting.video) on tiny worlds."""
 
 import math
 
@@ -10,7 +10,7 @@ from torch import nn
 from envs.core import NavConfig, NavTask
 from losses.networks import Seed000Net
 from pipeline.evaluate import METRICS, evaluate
-from pipeline.video import EpisodeVideo, read_video
+from pipeline.reporting.video import EpisodeVideo, read_video
 
 FORWARD, REVERSE, LEFT, RIGHT = range(4)
 CORRIDOR = "*******\n*S...G*\n*.....*\n*******"

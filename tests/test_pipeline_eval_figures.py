@@ -8,9 +8,9 @@ import pytest
 import torch
 
 from pipeline.evaluate import evaluate
-from pipeline.figures import (REQUIRED, comparison_table, draw_comparison, draw_run_figures,
+from pipeline.reporting.figures import (REQUIRED, comparison_table, draw_comparison, draw_run_figures,
                               read_metrics, write_metrics_row)
-from pipeline.plot import PALETTE, nice_ticks, tick_label
+from pipeline.reporting.plot import PALETTE, nice_ticks, tick_label
 
 
 def row(runs, states, success, **extra):

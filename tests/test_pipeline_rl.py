@@ -15,11 +15,11 @@ from losses import make_egreedy_policy, make_q_network
 from pipeline.__main__ import main, make_trainer
 from pipeline.config import ConfigError
 from pipeline.evaluate import METRICS, NetAgent, evaluate_agent
-from pipeline.figures import read_metrics
-from pipeline.frame_replay import SCALARS, FrameReplay
+from pipeline.reporting.figures import read_metrics
+from collectors.frame_replay import SCALARS, FrameReplay
 from pipeline.rl_common import NavEnvFactory
 from pipeline.rl_config import RL_ALGOS, make_rl_config, rl_help_text
-from pipeline.rl_nodes import EvalModePolicy, RLNodes
+from collectors.rl_nodes import EvalModePolicy, RLNodes
 from pipeline.rundir import RunDir
 
 TINY = {"frames_per_batch": "16", "world.time_limit": "3", "eval.every_minutes": "10",

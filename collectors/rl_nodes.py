@@ -19,7 +19,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from collectors import AgentNodes
+from collectors.nodes import AgentNodes
 
 
 class EvalModePolicy(TensorDictModuleBase):
@@ -102,7 +102,7 @@ class RLNodes(AgentNodes):
         return self.policy_version - batch.get("policy_version").reshape(-1)
 
     def stats(self) -> dict:
-        """Frames and finished episodes per worker (the keys :class:`pipeline.progress.Progress`
+        """Frames and finished episodes per worker (the keys :class:`pipeline.reporting.progress.Progress`
         reads: ``states_seen``, ``runs``, ``dataset_size``)."""
         return {"states_seen": list(self.frames), "runs": list(self.episodes),
                 "dataset_size": sum(self.frames), "policy_version": self.policy_version}

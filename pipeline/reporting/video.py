@@ -14,11 +14,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from envs.actions import ACTION_NAMES
 from envs.layout import Layout
 from envs.show import draw_map
 from envs.world import CELL
 
-ACTION_NAMES = ("forward", "reverse", "turn left", "turn right")
 PATH_COLOUR = (255, 0, 255)
 CAPTION_HEIGHT = 24
 GAP = 4

@@ -1,6 +1,6 @@
 """Line charts drawn with OpenCV and numpy (no matplotlib): panels with axes, ticks, legend.
 
-:func:`draw_panel` draws one chart into a box of an RGB canvas; :mod:`pipeline.figures`
+:func:`draw_panel` draws one chart into a box of an RGB canvas; :mod:`pipeline.reporting.figures`
 stacks panels into the run's figures.
 """
 

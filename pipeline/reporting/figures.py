@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.plot import Series, canvas, draw_panel, save_png, text
+from pipeline.reporting.plot import Series, canvas, draw_panel, save_png, text
 
 #: Columns every training run's metrics.csv holds.
 REQUIRED = ("agent_runs", "dataset_size", "learner_updates", "wall_seconds", "success",
