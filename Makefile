@@ -7,7 +7,7 @@ ALGO ?= mindagger
 ARGS ?=
 RESUME ?=
 
-.PHONY: setup test bench train compare show clean
+.PHONY: setup test bench train eval compare show clean
 
 setup: $(STAMP)
 
@@ -27,6 +27,11 @@ bench: $(STAMP)
 
 train: $(STAMP)
 	$(PY) -m pipeline train --algo $(ALGO) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
+
+# Held-out metrics (with 95 % intervals) of a trained run: make eval RUN=runs/<dir> ARGS="episodes=3"
+RUN ?=
+eval: $(STAMP)
+	$(PY) -m pipeline eval RUN=$(RUN) $(ARGS)
 
 # Five imitation presets under one budget: MINUTES each (default 10).
 MINUTES ?= 10

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 
 import envs
-from collectors import AgentNodes, KeepAll, MixturePolicy, algorithm_parts, make_dataset
+from collectors import AgentNodes, KeepAll, MixturePolicy, make_dataset, make_parts
 from collectors.dataset import example_record, stored_bytes_per_state
 from losses.networks.reactive import Seed000Net
 
@@ -38,7 +38,7 @@ ENV = functools.partial(envs.make_env, family="course", image_size=(120, 160),
 
 def _nodes(num_nodes: int, root: Path) -> tuple[AgentNodes, object]:
     dataset = make_dataset(root, FRAME, write_filter=KeepAll(), capacity=200_000)
-    policy = MixturePolicy(Seed000Net(FRAME), algorithm_parts("dagger")[0], seed=0)
+    policy = MixturePolicy(Seed000Net(FRAME), make_parts("beta-decay", "all")[0], seed=0)
     return AgentNodes(ENV, policy, dataset, num_nodes=num_nodes, seed=num_nodes,
                       max_steps_per_run=RUN_STEPS), dataset
 
@@ -129,7 +129,7 @@ def _sample_rates(root: Path, states: int, batches: int) -> tuple[float, float]:
 
 def version_lag(window: float, root: Path) -> tuple[float, float, int, int]:
     """Median/p90 of (learner version - stored policy_version) when each state is stored."""
-    schedule, write_filter = algorithm_parts("mindagger")
+    schedule, write_filter = make_parts("alpha-decay", "disagreement")
     dataset = make_dataset(root, FRAME, capacity=200_000, seed=0, write_filter=write_filter)
     learner = Seed000Net(FRAME)
     policy = MixturePolicy(learner, schedule, seed=0)

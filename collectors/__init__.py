@@ -4,12 +4,14 @@ Public API:
 
 * :class:`MixturePolicy` — α·π_t + (1 − α)·π_n as a TensorDict module;
 * schedules — :class:`MinDaggerSchedule`, :class:`DaggerSchedule`, :class:`ExpertSchedule`,
-  :class:`DeepActiveSchedule`, :func:`make_schedule`;
+  :class:`DeepActiveSchedule`, :class:`LearnerSchedule` (α ≡ 0, for evaluation),
+  :func:`make_schedule`;
 * write-path filters — :class:`DisagreementFilter`, :class:`KeepAll`, :class:`EntropyFilter`;
 * the dataset — :func:`make_dataset`, :func:`save_dataset`, :class:`ImitationBuffer`,
   :class:`ImitationRecord`;
 * agent nodes — :class:`AgentNodes` / :func:`make_agent_nodes`, :class:`AgentNodeError`;
-* :func:`algorithm_parts` — the (schedule, filter) pair of each algorithm of seed 000 §5.
+* :func:`make_parts` — a (schedule, write filter) pair by part name (seed 000 §5's algorithms
+  are rows of :data:`pipeline.algorithms.ALGORITHMS` naming them).
 """
 
 from collectors.dataset import (ImitationBuffer, ImitationRecord, make_dataset, save_dataset,
@@ -18,28 +20,35 @@ from collectors.filters import DisagreementFilter, EntropyFilter, KeepAll, Write
 from collectors.nodes import AgentNodeError, AgentNodes, make_agent_nodes, node_seeds
 from collectors.policy import MixturePolicy
 from collectors.schedules import (DaggerSchedule, DeepActiveSchedule, ExpertSchedule,
-                                  MinDaggerSchedule, Schedule, make_schedule)
+                                  LearnerSchedule, MinDaggerSchedule, Schedule, make_schedule)
 
-_FILTERS = {"mindagger": DisagreementFilter, "expert_mindagger": DisagreementFilter,
-            "dagger": KeepAll, "deep_active_dagger": EntropyFilter}
+#: Write filters by part name (the algorithm table of :mod:`pipeline.algorithms` names them).
+WRITE_FILTERS = {"disagreement": DisagreementFilter, "all": KeepAll, "entropy": EntropyFilter}
 
 
-def algorithm_parts(name: str, **schedule_kwargs) -> tuple[Schedule, WriteFilter]:
-    """The schedule and write filter of an algorithm of seed 000 §5.
+def make_parts(schedule: str, write_filter: str, **schedule_kwargs) -> tuple[Schedule, WriteFilter]:
+    """A schedule and a write filter by part name, sized for the same node slots.
 
-    ``name`` is one of ``"mindagger"``, ``"expert_mindagger"``, ``"dagger"``,
-    ``"deep_active_dagger"``; ``schedule_kwargs`` go to the schedule (for Deep Active DAgger
-    the filter uses the same ``threshold``).
+    ``schedule`` is one of :data:`collectors.schedules.SCHEDULES` (``"alpha-decay"``: MinDagger's
+    alpha = decay^t, ``"beta-decay"``: DAgger, ``"expert"``: pi_t always drives,
+    ``"entropy-gate"``: Deep Active DAgger, ``"learner"``: the learner alone);
+    ``write_filter`` one of :data:`WRITE_FILTERS`. ``schedule_kwargs`` go to the schedule;
+    the entropy filter uses the schedule's ``threshold`` (or ``threshold=``, default 0.9).
     """
-    schedule = make_schedule(name, **schedule_kwargs)
-    cls = _FILTERS[name]
+    schedule_part = make_schedule(schedule, **schedule_kwargs)
+    try:
+        cls = WRITE_FILTERS[write_filter]
+    except KeyError:
+        raise ValueError(f"write filter {write_filter!r} is unknown; use one of "
+                         f"{sorted(WRITE_FILTERS)}") from None
     if cls is EntropyFilter:
-        return schedule, EntropyFilter(schedule.threshold, max_nodes=schedule.max_nodes)
-    return schedule, cls(max_nodes=schedule.max_nodes)
+        threshold = getattr(schedule_part, "threshold", schedule_kwargs.get("threshold", 0.9))
+        return schedule_part, EntropyFilter(threshold, max_nodes=schedule_part.max_nodes)
+    return schedule_part, cls(max_nodes=schedule_part.max_nodes)
 
 
 __all__ = ["AgentNodeError", "AgentNodes", "DaggerSchedule", "DeepActiveSchedule",
            "DisagreementFilter", "EntropyFilter", "ExpertSchedule", "ImitationBuffer", "ImitationRecord", "KeepAll",
-           "MinDaggerSchedule", "MixturePolicy", "Schedule", "WriteFilter", "algorithm_parts",
+           "LearnerSchedule", "MinDaggerSchedule", "MixturePolicy", "Schedule", "WriteFilter", "make_parts", "WRITE_FILTERS",
            "make_agent_nodes", "make_dataset", "make_schedule", "node_seeds", "save_dataset",
            "write_filter_of"]

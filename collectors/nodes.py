@@ -115,7 +115,7 @@ class AgentNodes:
         rng = getattr(self.dataset, "_rng", None)
         if rng is not None:
             self.dataset.set_rng(None)
-        scheme = SharedMemWeightSyncScheme()
+        scheme = self._scheme = SharedMemWeightSyncScheme()
         try:
             with _worker.child_environment(worker_threads):
                 return self._spawn(env_factory, frames_per_batch, max_steps_per_run,
@@ -305,6 +305,9 @@ class AgentNodes:
         self._closed = True
         self._stop.set()
         self.collector.shutdown(timeout=self.shutdown_timeout, raise_on_error=False)
+        # Shut the weight-sync scheme down now: left to the garbage collector at interpreter
+        # exit, torchrl 0.14.1's scheme starts a queue thread there and the process hangs.
+        self._scheme.shutdown()
         if save:
             try:
                 save_dataset(self.dataset)

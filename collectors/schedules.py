@@ -110,7 +110,7 @@ class MinDaggerSchedule(Schedule):
         max_nodes: see :class:`Schedule`.
     """
 
-    name = "mindagger"
+    name = "alpha-decay"
 
     def __init__(self, decay: float = 0.975, max_nodes: int = DEFAULT_MAX_NODES,
                  pass_runs: int | None = None):
@@ -143,7 +143,7 @@ class DaggerSchedule(Schedule):
         max_nodes: see :class:`Schedule`.
     """
 
-    name = "dagger"
+    name = "beta-decay"
 
     def __init__(self, beta0: float = 0.9, gamma: float = 0.95,
                  max_nodes: int = DEFAULT_MAX_NODES):
@@ -161,7 +161,7 @@ class DaggerSchedule(Schedule):
 class ExpertSchedule(Schedule):
     """Expert MinDagger: α ≡ 1, π_t always drives (seed 000 §5)."""
 
-    name = "expert_mindagger"
+    name = "expert"
 
     def value(self, t: int) -> float:
         return 1.0
@@ -179,7 +179,7 @@ class DeepActiveSchedule(Schedule):
         max_nodes: see :class:`Schedule`.
     """
 
-    name = "deep_active_dagger"
+    name = "entropy-gate"
 
     def __init__(self, threshold: float = 0.9, max_nodes: int = DEFAULT_MAX_NODES):
         if not threshold >= 0.0 or math.isinf(threshold):
@@ -194,12 +194,25 @@ class DeepActiveSchedule(Schedule):
         return policy_entropy(probs) > self.threshold
 
 
+class LearnerSchedule(Schedule):
+    """The learner alone drives: α ≡ 0 (held-out evaluation of π_n, seed 000 §5)."""
+
+    name = "learner"
+
+    def value(self, t: int) -> float:
+        return 0.0
+
+    def expert_mask(self, value, probs, generator=None):
+        return torch.zeros(probs.shape[:-1], dtype=torch.bool, device=probs.device)
+
+
 SCHEDULES = {cls.name: cls for cls in
-             (MinDaggerSchedule, DaggerSchedule, ExpertSchedule, DeepActiveSchedule)}
+             (MinDaggerSchedule, DaggerSchedule, ExpertSchedule, DeepActiveSchedule,
+              LearnerSchedule)}
 
 
 def make_schedule(name: str, **kwargs) -> Schedule:
-    """Build a schedule by algorithm name (one of :data:`SCHEDULES`), forwarding ``kwargs``."""
+    """Build a schedule by its part name (one of :data:`SCHEDULES`), forwarding ``kwargs``."""
     try:
         cls = SCHEDULES[name]
     except KeyError:

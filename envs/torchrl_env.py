@@ -12,6 +12,7 @@ Keys (root): ``pixels`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres (``dept
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 import torch
@@ -89,6 +90,22 @@ class NavTorchEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self.task.seed(seed)
+
+    def select_layout(self, index: int | None) -> None:
+        """Fix the layout of the next resets to ``index`` (into ``task.layouts``); ``None``
+        draws a random layout at every reset again (the ``layout`` option of NavConfig)."""
+        count = len(self.task.layouts)
+        if index is not None:
+            if isinstance(index, bool):
+                raise TypeError(f"layout index must be an int or None, got {index!r}")
+            try:
+                index = operator.index(index)
+            except TypeError:
+                raise TypeError(f"layout index must be an int or None, got {index!r}") from None
+            if not 0 <= index < count:
+                raise ValueError(f"layout index {index} is out of range: this env's suite has "
+                                 f"{count} layouts (0..{count - 1}); pass None for random ones")
+        self.task.config.layout = index
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
         """Top-down RGB picture of the current world."""

@@ -1,88 +1,147 @@
-"""``python -m pipeline train --algo NAME [key=value ...] [--resume RUN_DIR]``."""
+"""The command line::
+
+    python -m pipeline train --algo NAME [--resume RUN_DIR] [key=value ...]
+    python -m pipeline eval RUN=runs/<dir> [suite=... textures=... episodes=... layouts=...
+                                            video=true|PATH.mp4] [--json]
+    python -m pipeline compare [key=value ...]
+
+Options are those of :mod:`pipeline.options` (``--algo NAME --help`` lists an algorithm's
+options with its defaults). A bad option ends the command with one line on stderr and exit
+status 2 before any work starts (no run directory is created).
+"""
+
+from __future__ import annotations
 
 import argparse
+import json
 import sys
+import time
+from pathlib import Path
 
-from pipeline.config import IMITATION_ALGOS, ConfigError, help_text, make_config, parse_overrides
-from pipeline.rl_config import RL_ALGOS, make_rl_config, rl_help_text
+from pipeline.algorithms import ALGORITHMS, IMITATION
+from pipeline.errors import ConfigError
+from pipeline.config import help_text, make_config, parse_overrides
 
-ALGOS = IMITATION_ALGOS + RL_ALGOS
+#: Short names ``pipeline eval`` takes for its options.
+EVAL_ALIASES = {"suite": "world.test_suite", "textures": "world.textures",
+                "episodes": "eval.episodes", "layouts": "eval.layouts", "greedy": "eval.greedy"}
 
 
 def _algo_in(argv) -> str:
-    """The ``--algo`` of ``argv`` (before parsing, so ``--help`` lists that algo's options)."""
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--algo", default="mindagger")
     known, _ = pre.parse_known_args(argv)
-    return known.algo
+    return known.algo if known.algo in ALGORITHMS else "mindagger"
 
 
 def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m pipeline")
     sub = parser.add_subparsers(dest="command", required=True)
-    listing = rl_help_text(algo) if algo in RL_ALGOS else help_text()
-    train = sub.add_parser("train", help="train an agent",
-                           epilog=f"options of --algo {algo} (key=value):\n{listing}",
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
-    train.add_argument("--algo", choices=ALGOS, default="mindagger",
-                       help="algorithm preset (the options listed below are those of the "
-                       "--algo given)")
+    raw = argparse.RawDescriptionHelpFormatter
+    train = sub.add_parser("train", help="train an agent", formatter_class=raw,
+                           epilog=f"options of --algo {algo} (key=value):\n{help_text(algo)}")
+    train.add_argument("--algo", choices=tuple(ALGORITHMS), default="mindagger",
+                       help="algorithm (the options listed below are those of the --algo given)")
     train.add_argument("--resume", default="", help="run directory to continue")
-    train.add_argument("options", nargs="*", help="key=value overrides (see below)")
-    compare = sub.add_parser("compare", help="train every imitation preset under one budget "
+    train.add_argument("options", nargs="*", help="key=value options (see below)")
+    evaluate = sub.add_parser("eval", help="evaluate a trained run on held-out layouts",
+                              formatter_class=raw, epilog=(
+                                  "RUN=<run dir> and, optionally, suite=, textures=, episodes=, "
+                                  "layouts=, greedy=, seed=, video=true|PATH.mp4"))
+    evaluate.add_argument("options", nargs="*", help="RUN=<dir> and key=value options")
+    evaluate.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    compare = sub.add_parser("compare", help="train every imitation algorithm under one budget "
                              "and write a comparison table and figure",
                              epilog="options (key=value): as for train")
-    compare.add_argument("options", nargs="*", help="key=value overrides, e.g. minutes=10")
+    compare.add_argument("options", nargs="*", help="key=value options, e.g. minutes=10")
     return parser
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    algo = _algo_in(argv)
-    args = build_parser(algo if algo in ALGOS else "mindagger").parse_args(argv)
-    if args.command == "compare":
-        return _compare(args.options)
+    args = build_parser(_algo_in(argv)).parse_args(argv)
     try:
         overrides = parse_overrides(args.options)
-        from pipeline.rundir import RunDir
-        if args.resume:
-            run = RunDir.open(args.resume, overrides)
-        elif args.algo in RL_ALGOS:
-            run = RunDir.create(make_rl_config(args.algo, overrides))
-        else:
-            run = RunDir.create(make_config(args.algo, overrides))
+        if args.command == "eval":
+            return _eval(overrides, args.json)
+        if args.command == "compare":
+            for algo in IMITATION:  # every preset checked before any training
+                make_config(algo, overrides)
+            from pipeline.compare import compare
+
+            print(f"comparison: {compare(overrides)}", file=sys.stderr)
+            return 0
+        run = _open_run(args, overrides)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     print(f"run directory: {run.path}", file=sys.stderr)
-    result = make_trainer(run).train()
-    print(" ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
-                   for k, v in result.items()))
+    from pipeline.families import train
+
+    print(_format(train(run)))
     return 0
 
 
-def make_trainer(run):
-    """The trainer of the run's algorithm family."""
-    if run.config.algo == "dqn":
-        from pipeline.dqn import DQNTrainer
-        return DQNTrainer(run)
-    if run.config.algo in RL_ALGOS:
-        from pipeline.actor_critic import ActorCriticTrainer
-        return ActorCriticTrainer(run)
-    from pipeline.imitation import ImitationTrainer
-    return ImitationTrainer(run)
+def _open_run(args, overrides):
+    from pipeline.rundir import RunDir
+
+    if args.resume:
+        return RunDir.resume(args.resume, overrides)
+    return RunDir.create(make_config(args.algo, overrides))
 
 
-def _compare(options) -> int:
-    try:
-        overrides = parse_overrides(options)
-        make_config("mindagger", overrides)  # fail on bad options before any training
-    except ConfigError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    from pipeline.compare import compare
-    print(f"comparison: {compare(overrides)}", file=sys.stderr)
+def _eval(overrides: dict, as_json: bool) -> int:
+    from pipeline.evaluation import evaluate_policy
+    from pipeline.harness import evaluation_spec
+    from pipeline.rundir import RunDir
+
+    run_dir = overrides.pop("RUN", "") or overrides.pop("run", "")
+    if not run_dir:
+        raise ConfigError("give the run to evaluate: RUN=runs/<dir> (make eval RUN=...)")
+    video = overrides.pop("video", "false")
+    options = {EVAL_ALIASES.get(k, k): v for k, v in overrides.items()}
+    run = RunDir.read(run_dir, options)
+    payload = run.load_policy()
+    path = _video_path(run, video)
+    from pipeline import parts
+
+    network = parts.build_network(payload["network"], payload["network_options"])
+    network.load_state_dict(payload["state_dict"])
+    weights = parts.PolicyFactory(run.config, "eval").wrap(network).state_dict()
+    metrics = evaluate_policy(evaluation_spec(run.config), weights, video_path=path)
+    metrics = {"run": str(run.path), "suite": run.config.world.test_suite,
+               "textures": run.config.world.textures, **metrics}
+    print(json.dumps(metrics) if as_json else _report(metrics, path))
     return 0
+
+
+def _video_path(run, video: str):
+    if video.lower() in ("false", "0", "no", ""):
+        return None
+    if video.lower() in ("true", "1", "yes"):
+        return Path(run.path) / "videos" / f"cli-{time.strftime('%Y%m%d-%H%M%S')}.mp4"
+    if not video.endswith(".mp4"):
+        raise ConfigError(f"option video={video!r}: use true, false or a path ending in .mp4")
+    return Path(video)
+
+
+def _report(m: dict, video) -> str:
+    n = int(m["episodes"])
+    lines = [f"{m['run']} on {m['suite']} ({m['textures']} textures), {n} episodes:",
+             f"  success  {m['success']:.3f}  95% interval [{m['success_lo']:.3f}, "
+             f"{m['success_hi']:.3f}]  ({int(round(m['success'] * n))}/{n})"]
+    for key in ("distance", "accuracy", "episode_length", "spl", "death_rate", "return",
+                "return_std"):
+        if key in m:
+            lines.append(f"  {key:<15}{m[key]:.3f}")
+    if video:
+        lines.append(f"  video          {video}")
+    return "\n".join(lines)
+
+
+def _format(result: dict) -> str:
+    return " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}"
+                    for k, v in result.items())
 
 
 if __name__ == "__main__":

@@ -11,22 +11,24 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from pipeline.algorithms import IMITATION
+from pipeline.config import make_config
 from pipeline.reporting import figures
-from pipeline.config import IMITATION_ALGOS, make_config
-from pipeline.imitation import ImitationTrainer
 from pipeline.rundir import RunDir
+from pipeline.families import train
 
 
-def compare(overrides: dict, algos=IMITATION_ALGOS) -> Path:
+def compare(overrides: dict, algos=IMITATION) -> Path:
     """Train every preset of ``algos`` with ``overrides``; return the comparison folder."""
     configs = {algo: make_config(algo, overrides) for algo in algos}  # all checked up front
     first = configs[algos[0]]
-    folder = Path(first.runs_dir) / (first.run_name or f"compare-{time.strftime('%Y%m%d-%H%M%S')}")
+    folder = Path(first.log.runs_dir) / (first.log.run_name
+                                         or f"compare-{time.strftime('%Y%m%d-%H%M%S')}")
     runs = {}
     for algo, config in configs.items():
-        config.runs_dir, config.run_name = str(folder), algo
+        config.log.runs_dir, config.log.run_name = str(folder), algo
         run = RunDir.create(config)
-        ImitationTrainer(run).train()
+        train(run)
         runs[algo] = run.metrics_csv
     table = figures.comparison_table(runs)
     (folder / "comparison.md").write_text(table + "\n")

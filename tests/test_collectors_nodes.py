@@ -9,7 +9,7 @@ from tiny_nets import PixelMeanNet
 from torchrl.envs.transforms import Transform
 
 import envs
-from collectors import (AgentNodeError, AgentNodes, MixturePolicy, algorithm_parts,
+from collectors import (AgentNodeError, AgentNodes, MixturePolicy, make_parts,
                         make_dataset, node_seeds, write_filter_of)
 
 SIZE = (32, 32)
@@ -37,8 +37,11 @@ def faulty_env(seed, faulty_seed, hard):
     return env.append_transform(FailAtStep(60, hard)) if seed == faulty_seed else env
 
 
+PARTS = {"mindagger": ("alpha-decay", "disagreement"), "dagger": ("beta-decay", "all")}
+
+
 def build(tmp_path, env_factory=ENV, algorithm="mindagger"):
-    schedule, write_filter = algorithm_parts(algorithm)
+    schedule, write_filter = make_parts(*PARTS[algorithm])
     dataset = make_dataset(tmp_path, SIZE, write_filter=write_filter, capacity=20_000, seed=0)
     policy = MixturePolicy(PixelMeanNet(), schedule, seed=1)
     return AgentNodes(env_factory, policy, dataset, num_nodes=2, seed=3), dataset

@@ -10,7 +10,7 @@ from torch import nn
 
 from collectors import (DaggerSchedule, DeepActiveSchedule, DisagreementFilter, EntropyFilter,
                         ExpertSchedule, KeepAll, MinDaggerSchedule, MixturePolicy,
-                        algorithm_parts, make_schedule)
+                        make_parts, make_schedule)
 from collectors.schedules import policy_entropy
 
 
@@ -68,7 +68,7 @@ def test_schedule_state_survives_checkpoint_restore():
     restored.load_state_dict(schedule.state_dict())
     assert restored.start_run(0) == (3, pytest.approx(0.975 ** 3))
     assert restored.runs_finished(2) == 1
-    with pytest.raises(ValueError, match="dagger"):
+    with pytest.raises(ValueError, match="'alpha-decay' schedule state into a 'beta-decay'"):
         DaggerSchedule().load_state_dict(schedule.state_dict())
     with pytest.raises(ValueError, match="max_nodes"):
         MinDaggerSchedule(max_nodes=2).start_run(node=5)
@@ -181,14 +181,26 @@ def test_filters_let_a_batch_without_their_key_through_and_drop_empty_results():
     assert keep.forward(agree) is agree  # the read path is the identity
 
 
-def test_algorithm_parts_pair_schedules_with_filters():
-    pairs = {name: algorithm_parts(name) for name in
-             ("mindagger", "expert_mindagger", "dagger", "deep_active_dagger")}
-    assert isinstance(pairs["mindagger"][1], DisagreementFilter)
-    assert isinstance(pairs["expert_mindagger"][0], ExpertSchedule)
-    assert isinstance(pairs["dagger"][1], KeepAll)
-    schedule, entropy = algorithm_parts("deep_active_dagger", threshold=1.1)
+def test_make_parts_pairs_schedules_with_filters_by_part_name():
+    schedule, keep = make_parts("alpha-decay", "disagreement")
+    assert isinstance(schedule, MinDaggerSchedule) and isinstance(keep, DisagreementFilter)
+    assert isinstance(make_parts("expert", "all")[0], ExpertSchedule)
+    assert isinstance(make_parts("beta-decay", "all")[1], KeepAll)
+    schedule, entropy = make_parts("entropy-gate", "entropy", threshold=1.1)
     assert entropy.threshold == schedule.threshold == 1.1
+    with pytest.raises(ValueError, match="write filter 'some' is unknown"):
+        make_parts("learner", "some")
+
+
+def test_every_algorithm_row_names_parts_that_exist():
+    from pipeline.algorithms import ALGORITHMS
+    from pipeline.config import make_config
+    from pipeline.parts import schedule_and_filter
+
+    for name, row in ALGORITHMS.items():
+        if row.family == "imitation":
+            schedule, write_filter = schedule_and_filter(make_config(name))
+            assert schedule.name == row.schedule, name
 
 
 def test_a_tensordict_module_learner_such_as_the_seed000_policy_works():

@@ -1,16 +1,21 @@
-"""Held-out evaluation (pipeline.evaluate) and its MP4 (pipeline.reporting.video) on tiny worlds."""
+"""Held-out evaluation's metrics (pipeline.evaluation.evaluate_policy: the TorchRL env + a
+TensorDict policy) and its MP4 (pipeline.reporting.video), on tiny hand-written worlds."""
 
+import functools
 import math
 
 import numpy as np
 import pytest
 import torch
+from eval_factories import (CycleLogits, FixedLogits, LearnerMixture, MixtureFactory, ModeLogits,
+                            mode_actor)
 from torch import nn
 
 from envs.core import NavConfig, NavTask
-from losses.networks import Seed000Net
-from pipeline.evaluate import METRICS, evaluate
-from pipeline.reporting.video import EpisodeVideo, read_video
+from pipeline.evaluation import (METRICS, EvalSession, EvalSpec, episode_from_rollout,
+                                 evaluate_policy, summarise, write_video)
+from pipeline.parts import WorldFactory
+from pipeline.reporting.video import read_video
 
 FORWARD, REVERSE, LEFT, RIGHT = range(4)
 CORRIDOR = "*******\n*S...G*\n*.....*\n*******"
@@ -20,44 +25,40 @@ HAZARD = "*******\n*S.L.G*\n*.....*\n*******"
 TINY = {"image_size": (24, 24), "depth": False}
 
 
-class Fixed(nn.Module):
-    """Always the same logits; records the train flag it ran with."""
-
-    def __init__(self, logits):
-        super().__init__()
-        self.register_buffer("logits", torch.tensor(logits, dtype=torch.float32))
-        self.seen_training = []
-
-    def forward(self, pixels):
-        assert pixels.dtype == torch.uint8 and pixels.ndim == 4 and pixels.shape[-1] == 3
-        self.seen_training.append(self.training)
-        return self.logits.expand(pixels.shape[0], 4)
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """One intra-op thread (as the evaluator process uses): tiny convolutions on a busy
+    2-core machine are much slower with two spinning threads."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
-class Cycle(nn.Module):
-    """Plays a fixed cycle of actions, one per call."""
-
-    def __init__(self, actions):
-        super().__init__()
-        self.actions, self.calls = actions, 0
-
-    def forward(self, pixels):
-        logits = torch.zeros(pixels.shape[0], 4)
-        logits[:, self.actions[self.calls % len(self.actions)]] = 3.0
-        self.calls += 1
-        return logits
+def world(layout=None, suite="course-test", textures="static", **extra):
+    """The env factory the harness builds (pipeline.parts.WorldFactory); ``layout``: a
+    hand-written layout text driven instead of the suite."""
+    layouts = {} if layout is None else {"layouts": (layout,)}
+    return WorldFactory(suite, textures, {**TINY, **layouts, **extra})
 
 
-def forward_net():
-    return Fixed([5.0, 0.0, 0.0, 0.0])
+def mixture(make_learner, **flags):
+    """The imitation rows' evaluation policy (alpha = 0) around a learner."""
+    return LearnerMixture(make_learner, **flags)
 
 
-def options(layout, **extra):
-    return {**TINY, "layouts": (layout,), **extra}
+def forward_policy(**flags):
+    return mixture(functools.partial(FixedLogits, (5.0, 0.0, 0.0, 0.0)), **flags)
+
+
+def evaluate(env_factory, policy_factory, weights=None, video_path=None, **spec):
+    """evaluate_policy of a fresh ``policy_factory()``'s weights (or ``weights``)."""
+    weights = policy_factory().state_dict() if weights is None else weights
+    return evaluate_policy(EvalSpec(env_factory, policy_factory, **spec), weights, video_path)
 
 
 def test_forward_on_a_corridor_succeeds_with_spl_near_one():
-    result = evaluate(forward_net(), options(CORRIDOR))
+    result = evaluate(world(CORRIDOR), forward_policy())
     assert set(result) == set(METRICS) and all(isinstance(v, float) for v in result.values())
     assert result["success"] == 1.0 and result["death_rate"] == 0.0 and result["episodes"] == 1
     assert result["spl"] > 0.9
@@ -65,10 +66,11 @@ def test_forward_on_a_corridor_succeeds_with_spl_near_one():
     assert result["accuracy"] == 1.0  # pi_t says forward all along the corridor
     # 3.5 m at 2 m/s and 10 steps/s: about 18 steps
     assert 15 <= result["episode_length"] <= 22
+    assert result["return"] == 10.0 and result["successes"] == 1.0
 
 
 def test_forward_into_a_wall_fails_with_the_geodesic_distance_left():
-    result = evaluate(forward_net(), options(DEAD_END, time_limit=2.0))
+    result = evaluate(world(DEAD_END, time_limit=2.0), forward_policy())
     assert result["success"] == 0.0 and result["spl"] == 0.0 and result["death_rate"] == 0.0
     assert result["episode_length"] == 20  # truncated at the time limit
     # stuck in cell (1, 3) against the wall: ~1 m to the centre of (2, 3), then 1 m to the goal
@@ -77,17 +79,17 @@ def test_forward_into_a_wall_fails_with_the_geodesic_distance_left():
 
 
 def test_forward_into_lava_counts_a_death():
-    result = evaluate(forward_net(), options(HAZARD))
+    result = evaluate(world(HAZARD), forward_policy())
     assert result["death_rate"] == 1.0 and result["success"] == 0.0
     assert result["distance"] > 1.5
 
 
 def test_accuracy_equals_the_hand_counted_agreement_with_the_labels():
     actions = [FORWARD, FORWARD, LEFT, FORWARD, RIGHT, RIGHT, FORWARD, REVERSE]
-    opts = options(DEAD_END, time_limit=3.0)
-    result = evaluate(Cycle(actions), opts, seed=3)
+    result = evaluate(world(DEAD_END, time_limit=3.0),
+                      mixture(functools.partial(CycleLogits, actions)), seed=3)
     # Replay the same actions in a fresh world and count agreements with obs['expert_action'].
-    task = NavTask(NavConfig(**opts, layout=0), seed=3)
+    task = NavTask(NavConfig(**TINY, layouts=(DEAD_END,), time_limit=3.0, layout=0), seed=3)
     obs, agree, steps, done = task.reset(), 0, 0, False
     while not done:
         action = actions[steps % len(actions)]
@@ -100,52 +102,53 @@ def test_accuracy_equals_the_hand_counted_agreement_with_the_labels():
 
 
 def test_speed_action_drives_at_the_softmax_probability():
-    slow = Fixed([1.0, 0.0, 0.0, 0.0])  # p(forward) = e / (e + 3) ~ 0.48
-    full = evaluate(slow, options(CORRIDOR))
-    throttled = evaluate(slow, options(CORRIDOR, speed_action=True))
+    slow = functools.partial(FixedLogits, (1.0, 0.0, 0.0, 0.0))  # p(forward) = e/(e+3) ~ 0.48
+    full = evaluate(world(CORRIDOR), mixture(slow))
+    throttled = evaluate(world(CORRIDOR, speed_action=True), mixture(slow, speed=True))
     assert full["success"] == throttled["success"] == 1.0
     assert throttled["episode_length"] > 1.6 * full["episode_length"]
 
 
-def test_train_eval_modes_are_restored_and_eval_is_used_inside():
-    net = nn.Sequential(nn.Dropout(0.5), forward_net())
-    net.train()
-    net[0].eval()  # mixed modes must come back exactly
-    evaluate(net, options(CORRIDOR))
-    assert net.training and not net[0].training and net[1].training
-    assert net[1].seen_training and not any(net[1].seen_training)
-    net.eval()
-    evaluate(net, options(CORRIDOR))
-    assert not any(m.training for m in net.modules())
+def dropout_then_mode_logits():
+    return nn.Sequential(nn.Dropout(0.5), ModeLogits())
 
 
-def test_course_test_layouts_with_a_real_network_are_in_range_and_repeatable():
+def test_eval_mode_is_used_inside_and_the_live_policy_is_left_alone():
+    pixels = torch.zeros(1, 24, 24, 3, dtype=torch.uint8)
+    assert int(ModeLogits().train()(pixels).argmax()) == LEFT  # train mode turns on the spot
+    factory = mixture(dropout_then_mode_logits)
+    live = factory()  # the learner's policy, whose weights are evaluated
+    live.train()
+    live.learner[0].eval()  # mixed modes must stay exactly as they are
+    modes = [m.training for m in live.modules()]
+    result = evaluate(world(CORRIDOR), factory, live.state_dict())
+    # every decision forward (pi_t's label in the corridor), so all were taken in eval mode
+    assert result["success"] == 1.0 and result["accuracy"] == 1.0
+    assert [m.training for m in live.modules()] == modes
+    assert live.current_alpha is None  # the evaluation acted with its own policy
+    live.eval()
+    evaluate(world(CORRIDOR), factory, live.state_dict())
+    assert not any(m.training for m in live.modules())
+    # a plain actor (no MixturePolicy to switch its acting copy): the evaluation's own eval()
+    actor = mode_actor().train()
+    result = evaluate(world(CORRIDOR), mode_actor, actor.state_dict())
+    assert result["success"] == 1.0 and result["accuracy"] == 1.0 and actor.training
+
+
+def test_course_layouts_with_a_real_network_are_in_range_and_repeatable():
     torch.manual_seed(0)
-    net = Seed000Net((24, 24))
-    opts = {**TINY, "time_limit": 4.0, "suite": "course-train", "textures": "random"}
-    first = evaluate(net, opts, layouts=[0, 2])
-    assert first == evaluate(net, opts, layouts=[0, 2])
+    factory = MixtureFactory((24, 24))
+    weights = factory().state_dict()
+    static = world(suite="course-train", time_limit=4.0)
+    first = evaluate(static, factory, weights, layouts=[0, 2])
+    assert first == evaluate(static, factory, weights, layouts=[0, 2])
     assert first["episodes"] == 2.0
-    for key in ("success", "accuracy", "spl", "death_rate"):
+    for key in ("success", "accuracy", "spl", "death_rate", "success_lo", "success_hi"):
         assert 0.0 <= first[key] <= 1.0, key
     assert first["distance"] > 0 and 1 <= first["episode_length"] <= 40
-    random = evaluate(net, opts, layouts=[0, 2], textures="random")
-    assert all(math.isfinite(v) for v in random.values())
-
-
-def test_bad_input_is_rejected_with_the_fix():
-    with pytest.raises(ValueError, match=r"shape \(1, 5\).*num_actions=4"):
-        evaluate(_FiveWay(), options(CORRIDOR))
-    with pytest.raises(TypeError, match="nn.Module"):
-        evaluate(lambda x: x, options(CORRIDOR))
-    with pytest.raises(TypeError, match="returned tuple"):
-        evaluate(_TupleNet(), options(CORRIDOR))
-    with pytest.raises(ValueError, match=r"out of range.*10 layouts"):
-        evaluate(forward_net(), TINY, layouts=[0, 10])
-    with pytest.raises(ValueError, match="layouts is empty"):
-        evaluate(forward_net(), TINY, layouts=[])
-    with pytest.raises(TypeError, match="unknown option"):
-        evaluate(forward_net(), {**TINY, "imagesize": (8, 8)})
+    random = world(suite="course-train", textures="random", time_limit=4.0)
+    assert all(math.isfinite(v) for v in evaluate(random, factory, weights,
+                                                  layouts=[0, 2]).values())
 
 
 class _FiveWay(nn.Module):
@@ -158,9 +161,31 @@ class _TupleNet(nn.Module):
         return (torch.zeros(pixels.shape[0], 4),)
 
 
+def test_bad_input_is_rejected_with_the_fix():
+    corridor = world(CORRIDOR)
+    with pytest.raises(ValueError, match=r"logits of shape \(5,\).*num_actions=4"):
+        evaluate(corridor, mixture(_FiveWay))
+    with pytest.raises(TypeError, match="nn.Module"):  # MixturePolicy over a plain function
+        evaluate(corridor, mixture(lambda: (lambda x: x)), {})
+    with pytest.raises(TypeError, match="nn.Module"):  # a policy that is no module
+        evaluate(corridor, lambda: (lambda td: td), {})
+    with pytest.raises(TypeError, match="returned tuple.*tensor of logits"):
+        evaluate(corridor, mixture(_TupleNet))
+    nan = functools.partial(FixedLogits, (math.nan, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="non-finite logits; check its weights"):
+        evaluate(corridor, mixture(nan))
+    with pytest.raises(ValueError, match=r"out of range.*10 layouts"):
+        evaluate(world(), forward_policy(), layouts=[0, 10])
+    with pytest.raises(ValueError, match="layouts is empty"):
+        evaluate(world(), forward_policy(), layouts=[])
+    with pytest.raises(TypeError, match="unknown option"):
+        evaluate(WorldFactory("course-test", "static", {**TINY, "imagesize": (8, 8)}),
+                 forward_policy())
+
+
 def test_evaluation_video_is_written_and_plays_back(tmp_path):
     path = tmp_path / "videos" / "eval.mp4"
-    result = evaluate(forward_net(), options(CORRIDOR), video_path=path)
+    result = evaluate(world(CORRIDOR), forward_policy(), video_path=path)
     count, (width, height), first = read_video(path)
     assert count == result["episode_length"] + 1  # one frame per decision, plus the last view
     # rows = 4 cells at >= 40 px (min height 160) + caption; view scaled to the map's height
@@ -169,13 +194,12 @@ def test_evaluation_video_is_written_and_plays_back(tmp_path):
 
 
 def test_video_draws_the_path_and_the_agent(tmp_path):
-    task = NavTask(NavConfig(**options(CORRIDOR), layout=0), seed=0)
-    obs = task.reset()
-    with EpisodeVideo(tmp_path / "a.mp4", task.layout, px=32, min_height=0) as video:
-        video.add(obs, FORWARD, 0.9)
-        for _ in range(8):
-            obs = task.step(FORWARD)[0]
-            video.add(obs, FORWARD, 0.9)
+    factory = forward_policy()
+    session = EvalSession(EvalSpec(world(CORRIDOR, time_limit=0.8), factory))
+    [(index, _, rollout)] = list(session.rollouts(factory().state_dict()))
+    assert rollout.shape == (8,)  # 8 decisions forward, then the last view
+    video = write_video(tmp_path / "a.mp4", session.base.task.layouts[index], rollout,
+                        px=32, min_height=0)
     frame = video.last_frame
     map_part = frame[24:, 128 + 4:]
     magenta = (map_part[..., 0] > 200) & (map_part[..., 1] < 60) & (map_part[..., 2] > 200)
@@ -185,19 +209,19 @@ def test_video_draws_the_path_and_the_agent(tmp_path):
     assert read_video(tmp_path / "a.mp4")[0] == video.frames == 9
 
 
-def test_net_agent_with_no_reversal_never_undoes_its_last_turn():
-    from pipeline.evaluate import NetAgent
-
-    class Flip(nn.Module):  # bright view: left, dark view: right; forward second
-        def forward(self, pixels):
-            bright = float(pixels.float().mean() > 127)
-            return torch.tensor([[1.0, -1.0, 2 * bright, 2 * (1 - bright)]])
-
-    views = [{"pixels": np.full((4, 4, 3), 255 * (k % 2 == 0), np.uint8)} for k in range(4)]
-    for no_reversal, expected in ((False, [LEFT, RIGHT, LEFT, RIGHT]),
-                                  (True, [LEFT, FORWARD, LEFT, FORWARD])):
-        agent = NetAgent(Flip(), no_reversal=no_reversal)
-        agent.reset()
-        assert [agent.act(v)[0] for v in views] == expected
-        agent.reset()
-        assert agent.act(views[1])[0] == RIGHT  # a new episode starts without a last turn
+def test_no_reversal_never_undoes_its_last_turn_and_forgets_it_between_episodes():
+    # A learner alternating left, right, ... (one per call, counted over both episodes);
+    # each episode is 5 decisions long.
+    alternate = functools.partial(CycleLogits, [LEFT, RIGHT])
+    for no_reversal, expected in (
+            (False, [[LEFT, RIGHT, LEFT, RIGHT, LEFT], [RIGHT, LEFT, RIGHT, LEFT, RIGHT]]),
+            # the reversal is ruled out, forward is next best; a new episode starts without
+            # a last turn, so its first right turn (after the last left one) is allowed
+            (True, [[LEFT, FORWARD, LEFT, FORWARD, LEFT], [RIGHT, FORWARD, RIGHT, FORWARD, RIGHT]])):
+        factory = mixture(alternate, no_reversal=no_reversal)
+        spec = EvalSpec(world(CORRIDOR, time_limit=0.5), factory, episodes=2)
+        rollouts = [r for _, _, r in EvalSession(spec).rollouts({})]
+        assert [r.get("action").tolist() for r in rollouts] == expected, no_reversal
+        assert bool(rollouts[1].get("is_init")[0]) and not rollouts[1].get("is_init")[1:].any()
+        # evaluate_policy's metrics are those of exactly these rollouts
+        assert evaluate_policy(spec, {}) == summarise([episode_from_rollout(r) for r in rollouts])

@@ -6,8 +6,10 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from eval_factories import FixedLogits, LearnerMixture
 
-from pipeline.evaluate import evaluate
+from pipeline.evaluation import EvalSpec, evaluate_policy
+from pipeline.parts import WorldFactory
 from pipeline.reporting.figures import (REQUIRED, comparison_table, draw_comparison, draw_run_figures,
                               read_metrics, write_metrics_row)
 from pipeline.reporting.plot import PALETTE, nice_ticks, tick_label
@@ -147,12 +149,13 @@ def test_ticks_are_round_and_labels_short():
 
 
 def test_evaluation_results_feed_the_metrics_file_and_figures(tmp_path):
-    net = torch.nn.Linear(1, 4)  # a stand-in network: always "forward"
-    net.forward = lambda pixels: torch.tensor([[5.0, 0.0, 0.0, 0.0]]).expand(len(pixels), 4)
+    policy = LearnerMixture(FixedLogits)  # a stand-in network: always "forward"
     corridor = "*******\n*S...G*\n*.....*\n*******"
+    world = WorldFactory("course-test", "static",
+                         {"image_size": (16, 16), "depth": False, "layouts": (corridor,)})
     path = tmp_path / "run" / "metrics.csv"
     for runs in (0, 5):
-        result = evaluate(net, {"image_size": (16, 16), "depth": False, "layouts": (corridor,)})
+        result = evaluate_policy(EvalSpec(world, policy), policy().state_dict())
         write_metrics_row(path, {"agent_runs": runs, "dataset_size": 40 * runs,
                                  "learner_updates": 0, "wall_seconds": 1.0, **result})
     assert read_metrics(path)["success"].tolist() == [1.0, 1.0]

@@ -1,7 +1,6 @@
-"""Reinforcement-learning pipelines: a smoke run per ALGO (train, evaluate, checkpoint, resume),
-the frame-once replay memory (bytes per transition, transitions, n-step, reopen), options."""
+"""The reinforcement-learning parts: the frame-once replay memory (bytes per transition,
+transitions, n-step, reopen) and the collector workers' failure reports."""
 
-import math
 
 import numpy as np
 import pytest
@@ -12,76 +11,11 @@ from torchrl.envs.transforms import Transform
 from collectors import AgentNodeError
 from losses import make_egreedy_policy, make_q_network
 
-from pipeline.__main__ import main, make_trainer
-from pipeline.config import ConfigError
-from pipeline.evaluate import METRICS, NetAgent, evaluate_agent
-from pipeline.reporting.figures import read_metrics
 from collectors.frame_replay import SCALARS, FrameReplay
-from pipeline.rl_common import NavEnvFactory
-from pipeline.rl_config import RL_ALGOS, make_rl_config, rl_help_text
 from collectors.rl_nodes import EvalModePolicy, RLNodes
-from pipeline.rundir import RunDir
+from pipeline.parts import WorldFactory
 
-TINY = {"frames_per_batch": "16", "world.time_limit": "3", "eval.every_minutes": "10",
-        "eval.layouts": "1", "eval.episodes": "2", "progress": "false", "minutes": "0"}
-PER_ALGO = {
-    "dqn": {"world.image_size": "16,32", "replay.capacity": "2000", "replay.min_size": "32",
-            "replay.batch_size": "16", "replay.updates_per_batch": "2", "loss.n_steps": "3",
-            "loss.double_dqn": "true"},
-    "ppo": {"world.image_size": "24,32", "onpolicy.batches": "2", "onpolicy.epochs": "2"},
-    "a3c": {"world.image_size": "24,32"},
-}
-WEIGHTS = {"dqn": "loss", "ppo": "network", "a3c": "network"}  # checkpoint entry
 SCALAR_BYTES = sum(torch.empty(0, dtype=d).element_size() for d in SCALARS.values())
-
-
-def tiny_run(tmp_path, algo, **extra):
-    config = make_rl_config(algo, {**TINY, **PER_ALGO[algo], "runs_dir": str(tmp_path),
-                                   "run_name": algo, "learner_updates": "8", **extra})
-    return RunDir.create(config)
-
-
-@pytest.mark.parametrize("algo", RL_ALGOS)
-def test_algo_trains_evaluates_writes_artefacts_and_resumes(tmp_path, algo):
-    run = tiny_run(tmp_path, algo)
-    trainer = make_trainer(run)
-    initial = {k: v.clone() for k, v in trainer.state()[WEIGHTS[algo]].items()}
-    first = trainer.train()
-    assert first["learner_updates"] == 8 and first["frames"] > 0
-    saved = torch.load(run.checkpoint_path, weights_only=False)[WEIGHTS[algo]]
-    assert any(not torch.equal(saved[k], v) for k, v in initial.items())  # it learned
-    assert set(METRICS) | {"return", "return_std", "reward_curve_std"} <= set(first)
-    assert 0.0 <= first["success"] <= 1.0 and first["episodes"] == 2
-    assert first["train_episodes"] >= 1 and math.isfinite(first["reward_curve_std"])
-    assert 0 <= first["policy_lag_mean"] <= first["policy_lag_max"]
-    assert first["frames_per_second"] > 0 and "frames_to_50pct" in first
-    for name in ("config.json", "metrics.csv", "episodes.csv", "checkpoints/last.pt",
-                 "figures/figure-frames.png", "figures/figure-episodes.png"):
-        assert (run.path / name).exists(), name
-    assert list((run.path / "videos").glob("*.mp4"))
-    assert list((run.path / "logs").rglob("*.csv"))  # TorchRL CSV logger
-
-    resumed = RunDir.open(run.path, {"learner_updates": "16"})
-    assert resumed.config.algo == algo
-    second = make_trainer(resumed).train()
-    assert second["learner_updates"] == 16 and second["frames"] > first["frames"]
-    assert second["train_episodes"] >= first["train_episodes"]
-    metrics = read_metrics(run.metrics_csv)
-    assert metrics["evaluation"].tolist() == [0, 1]
-    if algo == "dqn":  # the replay memory was reopened and grew; each frame stored once
-        assert second["replay_size"] > first["replay_size"]
-        assert second["replay_bytes_per_transition"] <= (1.2 * second["frame_bytes"]
-                                                         + SCALAR_BYTES)
-        assert 0.0 < second["epsilon"] < 1.0
-
-
-def test_dqn_runs_on_labmaze_with_sparse_rewards(tmp_path):
-    run = tiny_run(tmp_path, "dqn", **{"world.train_suite": "labmaze-static",
-                                       "world.test_suite": "labmaze-static",
-                                       "world.random_spawn": "true", "world.reward": "sparse",
-                                       "eval.video": "false"})
-    result = make_trainer(run).train()
-    assert result["learner_updates"] == 8 and result["episodes"] == 2
 
 
 # -- the replay memory ---------------------------------------------------------------------
@@ -168,49 +102,6 @@ def test_replay_transitions_and_n_step_targets_follow_the_episodes(tmp_path):
         FrameReplay(tmp_path / "replay", hw, capacity=700)
 
 
-# -- options -------------------------------------------------------------------------------
-@pytest.mark.parametrize("algo, args, fragment", [
-    ("ppo", ["replay.capacity=5"], "applies to algo dqn only"),
-    ("dqn", ["loss.depth_coef=0"], "applies to algo ppo/a3c only"),
-    ("a3c", ["clip_epsilon=0.1"], "applies to algo ppo only"),
-    ("ppo", ["loss.depth_cof=0"], "did you mean 'loss.depth_coef'"),
-    ("dqn", ["gamma=soon"], "loss.gamma='soon': expected float"),
-    ("dqn", ["replay.min_size=10", "replay.batch_size=64"], "replay.min_size=10"),
-    ("ppo", ["image_size=16,16"], "at least 20x20"),
-    ("ppo", ["minutes=0"], "no budget"),
-])
-def test_bad_options_fail_before_any_work(tmp_path, capsys, algo, args, fragment):
-    assert main(["train", "--algo", algo, f"runs_dir={tmp_path}", *args]) == 2
-    assert fragment in capsys.readouterr().err
-    assert not any(tmp_path.iterdir())
-
-
-def test_options_listing_aliases_and_resume_rules(tmp_path, capsys):
-    with pytest.raises(SystemExit):
-        main(["train", "--algo", "ppo", "--help"])
-    listing = capsys.readouterr().out
-    assert "loss.depth_coef=1.0" in listing and "replay.capacity" not in listing
-    assert "replay.capacity=100000" in rl_help_text("dqn")
-    assert make_rl_config("ppo", {"depth_coef": "0"}).loss.depth_coef == 0.0  # plain leaf
-    run = tiny_run(tmp_path, "ppo")
-    with pytest.raises(ConfigError, match="cannot change on resume"):
-        RunDir.open(run.path, {"loss.gamma": "0.5"})
-    assert RunDir.open(run.path, {"minutes": "3"}).config.minutes == 3.0
-
-
-class Forward(torch.nn.Module):
-    def forward(self, pixels):
-        return torch.tensor([[5.0, 0.0, 0.0, 0.0]]).expand(pixels.shape[0], 4)
-
-
-def test_evaluate_agent_seeds_several_episodes_per_layout():
-    corridor = "*******\n*S...G*\n*.....*\n*******"
-    result = evaluate_agent(NetAgent(Forward()), {"image_size": (24, 24), "depth": False,
-                                                  "layouts": (corridor,)}, episodes_per_layout=3)
-    assert result["episodes"] == 3 and result["success"] == 1.0
-    assert result["return"] == pytest.approx(10.0) and result["return_std"] == 0.0
-
-
 # -- collector workers ---------------------------------------------------------------------
 class FailAtStep(Transform):
     """Test fault: raise at the ``step``-th env step."""
@@ -232,7 +123,7 @@ class Faulty:
 
 
 def test_a_failing_worker_stops_the_batches_with_its_traceback(tmp_path):
-    factory = NavEnvFactory("course-train", "static", {"image_size": (16, 16), "depth": False},
+    factory = WorldFactory("course-train", "static", {"image_size": (16, 16), "depth": False},
                             Faulty())
     policy = EvalModePolicy(make_egreedy_policy(make_q_network(in_hw=(16, 16))))
     nodes = RLNodes(factory, policy, num_nodes=2, run_dir=tmp_path, frames_per_batch=8)

@@ -1,4 +1,5 @@
-"""Smoke tests of the imitation pipeline: one per preset, resume, kill -9, bad options."""
+"""Smoke test per ALGO on the one harness: train, evaluate, checkpoint, resume, ``pipeline
+eval``, ``policy.pt`` and ``load_agent``; a kill -9 mid-run; ``make compare``."""
 
 import json
 import math
@@ -12,47 +13,144 @@ from pathlib import Path
 import pytest
 import torch
 
+from pipeline import parts
 from pipeline.__main__ import main
-from pipeline.config import IMITATION_ALGOS, ConfigError, make_config
-from pipeline.imitation import ImitationTrainer
+from pipeline.agent import load_agent
+from pipeline.algorithms import ALL, IMITATION
+from pipeline.config import make_config
+from pipeline.reporting.figures import read_metrics
 from pipeline.rundir import RunDir
+from pipeline.families import train
 
-TINY = {"image_size": "16,32", "nodes": "2", "batch_size": "16", "min_dataset": "16",
-        "updates_per_push": "5", "eval_layouts": "1", "eval_every_minutes": "10",
-        "progress": "false", "minutes": "0"}
+COMMON = {"eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
+          "minutes": "0", "log.every_updates": "5"}
+FAMILY = {
+    "imitation": {"image_size": "16,32", "nodes": "1", "batch_size": "16", "min_size": "16",
+                  "updates_per_push": "5"},
+    "dqn": {"image_size": "16,32", "frames_per_batch": "16", "time_limit": "3",
+            "replay.capacity": "2000", "replay.min_size": "32", "batch_size": "16",
+            "updates_per_batch": "2", "n_steps": "3", "double_dqn": "true"},
+    "ac": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3",
+           "eval.episodes": "2"},
+}
+UPDATES = 12
+#: Algorithms whose smoke test also continues a resumed run (one per loop and learner).
+CONTINUED = ("mindagger", "dqn", "ppo")
 
 
-def tiny_run(tmp_path, algo, **extra):
-    config = make_config(algo, {**TINY, "runs_dir": str(tmp_path), "run_name": algo,
-                                "learner_updates": "20", **extra})
-    return RunDir.create(config)
+def tiny_config(tmp_path, algo, **extra):
+    family = "imitation" if algo in IMITATION else ("dqn" if algo == "dqn" else "ac")
+    return make_config(algo, {**COMMON, **FAMILY[family], "runs_dir": str(tmp_path),
+                              "run_name": algo, "learner_updates": str(UPDATES), **extra})
 
 
-@pytest.mark.parametrize("algo", IMITATION_ALGOS)
-def test_preset_trains_evaluates_writes_artefacts_and_resumes(tmp_path, algo):
-    run = tiny_run(tmp_path, algo)
-    first = ImitationTrainer(run).train()
-    assert 0.0 <= first["success"] <= 1.0 and first["learner_updates"] == 20
-    for name in ("config.json", "metrics.csv", "checkpoints/last.pt", "dataset/storage"):
+def trainable(state: dict, network) -> dict:
+    """The trainable parameters of ``network`` in a state dict (batch-norm buffers left out)."""
+    names = {n for n, p in network.named_parameters() if p.requires_grad}
+    return {k: v for k, v in state.items() if k in names}
+
+
+@pytest.mark.parametrize("algo", ALL)
+def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, capsys):
+    config = tiny_config(tmp_path, algo)
+    run = RunDir.create(config)
+    kind, options = parts.network_spec(config)
+    fresh = parts.build_network(kind, options)
+    initial = {k: v.clone() for k, v in fresh.state_dict().items()}
+
+    first = train(run)
+    assert first["learner_updates"] == UPDATES
+    saved = torch.load(run.checkpoint_path, weights_only=True)
+    assert set(saved) == {"policy", "optimiser", "counters", "family"}
+    moved = trainable(saved["policy"], fresh)
+    assert moved and any(not torch.equal(v, initial[k]) for k, v in moved.items()), \
+        "no trainable parameter moved"
+    assert all(torch.isfinite(v).all() for v in saved["policy"].values())
+    losses = [v for k, v in first.items() if k.startswith("train_loss")]
+    assert losses and all(math.isfinite(v) for v in losses)
+    assert first["success_lo"] <= first["success"] <= first["success_hi"]
+    for name in ("config.json", "metrics.csv", "policy.pt", "figures"):
         assert (run.path / name).exists(), name
-    assert list((run.path / "videos").glob("*.mp4")) and list((run.path / "figures").glob("*.png"))
-    assert json.loads((run.path / "config.json").read_text())["algo"] == algo
-    state = torch.load(run.checkpoint_path, weights_only=False)
-    size = state["dataset_size"]
-    assert size > 0
-    cosine = 0.5 * (1 + math.cos(math.pi * 19 / 20))  # the last of 20 updates, lr_final 0.1
-    assert state["optimiser"]["param_groups"][0]["lr"] == pytest.approx(1e-3 * (0.1 + 0.9 * cosine))
+    assert list((run.path / "videos").glob("*.mp4"))
+    logged = run.path / "logs" / "train"  # TorchRL CSV logger: options once, scalars per 5 updates
+    assert "optim.lr" in (logged / "texts" / "hparams0.txt").read_text()
+    steps = [int(line.split(",")[0]) for line in
+             (logged / "scalars" / "train" / "lr.csv").read_text().split()]
+    assert steps and steps == sorted(steps) and all(b - a >= 5 for a, b in zip(steps, steps[1:]))
 
-    resumed = RunDir.open(run.path, {"learner_updates": "30"})
-    second = ImitationTrainer(resumed).train()
-    assert second["learner_updates"] == 30 and second["dataset_size"] >= size
-    assert second["agent_runs"] >= first["agent_runs"]
-    assert len(run.metrics_csv.read_text().strip().splitlines()) == 3  # header + 2 evaluations
+    # a resume that restores nothing would start from fresh weights and zero counters
+    same = RunDir.resume(run.path, {})
+    assert train(same)["learner_updates"] == UPDATES
+    again = torch.load(run.checkpoint_path, weights_only=True)
+    assert all(torch.equal(again["policy"][k], v) for k, v in saved["policy"].items())
+    assert again["counters"]["learner_updates"] == UPDATES
+    evaluations = [0, 1]
+    if algo in CONTINUED:  # and goes on from there
+        second = train(RunDir.resume(run.path, {"learner_updates": str(UPDATES + 4)}))
+        assert second["learner_updates"] == UPDATES + 4
+        assert second["wall_seconds"] >= first["wall_seconds"]
+        evaluations.append(2)
+        if algo == "dqn":  # the replay was reopened and grew; each frame stored once
+            assert second["replay_size"] > first["replay_size"]
+            assert second["replay_bytes_per_transition"] <= 1.3 * second["frame_bytes"]
+    assert read_metrics(run.metrics_csv)["evaluation"].tolist() == evaluations
+
+    capsys.readouterr()
+    config_text = (run.path / "config.json").read_text()
+    assert main(["eval", f"RUN={run.path}", "episodes=1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["success_lo"] <= report["success"] <= report["success_hi"]
+    assert (run.path / "config.json").read_text() == config_text  # never rewritten
+    _agent_matches_policy_file(run, algo)
+
+
+def _agent_matches_policy_file(run, algo):
+    """``policy.pt`` alone (weights_only) rebuilds a network acting as ``load_agent`` does."""
+    payload = torch.load(run.policy_path, weights_only=True)
+    network = parts.build_network(payload["network"], payload["network_options"])
+    network.load_state_dict(payload["state_dict"])
+    network.eval()
+    env = parts.world_factory(run.config, run.config.world.test_suite)(seed=3)
+    agent = load_agent(run.path, **({"eval.greedy": "true"} if algo in ("ppo", "a3c") else {}))
+    td = env.reset()
+    for _ in range(5):
+        agent.reset()
+        action = agent.act(td)
+        assert action == _network_action(network, payload["network"], td)
+        td = env.rand_step(td)["next"]
+
+
+@torch.no_grad()
+def _network_action(network, kind, td) -> int:
+    if kind == "seed000":
+        return int(network(td["pixels"][None]).argmax(-1))
+    if kind == "seed000-q":
+        return int(network(td.clone())["action"])
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    policy = parts.nav_policy(network)
+    from pipeline.agent import Agent
+
+    inputs = Agent(policy)._input(td, 0.0)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return int(policy(inputs)["action"])
+
+
+def test_evaluation_runs_beside_the_learner(tmp_path):
+    """The learner's update counter advances while an evaluation is in flight."""
+    config = tiny_config(tmp_path, "mindagger", **{"eval.every_minutes": "0.002",
+                                                 "learner_updates": "400", "eval.video": "false",
+                                                 "nodes": "1"})
+    train(RunDir.create(config))
+    metrics = read_metrics(tmp_path / "mindagger" / "metrics.csv")
+    assert len(metrics["evaluation"]) >= 2
+    assert (metrics["eval_lag_updates"][:-1] > 0).any(), metrics["eval_lag_updates"]
 
 
 def test_killed_run_resumes_with_its_dataset(tmp_path):
-    args = [f"{k}={v}" for k, v in {**TINY, "runs_dir": str(tmp_path), "run_name": "k",
-                                     "minutes": "5", "eval_every_minutes": "0.05"}.items()]
+    args = [f"{k}={v}" for k, v in {**COMMON, **FAMILY["imitation"], "runs_dir": str(tmp_path),
+                                     "run_name": "k", "minutes": "5",
+                                     "eval.every_minutes": "0.05"}.items()]
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "train", "--algo", "dagger", *args],
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -70,24 +168,23 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
         deadline = time.monotonic() + 10
         while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not any(_alive(pid) for pid in workers), "orphaned agent nodes kept running"
+        assert not any(_alive(pid) for pid in workers), "orphaned processes kept running"
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
         proc.wait()
-    held = torch.load(checkpoint, weights_only=False)
-    run = RunDir.open(tmp_path / "k", {"minutes": "0", "learner_updates":
-                                       str(held["counters"]["learner_updates"] + 10)})
-    trainer = ImitationTrainer(run)
-    assert len(trainer.dataset) >= held["dataset_size"] > 0
-    result = trainer.train()
-    assert result["learner_updates"] == held["counters"]["learner_updates"] + 10
+    held = torch.load(checkpoint, weights_only=True)
+    target = held["counters"]["learner_updates"] + 10
+    run = RunDir.resume(tmp_path / "k", {"minutes": "0", "learner_updates": str(target)})
+    result = train(run)
+    assert result["learner_updates"] == target
+    assert result["dataset_size"] >= held["family"]["dataset_size"] > 0
 
 
 def _children(pid: int) -> list[int]:
-    """Worker processes (spawned children of children included) of ``pid``."""
+    """Spawned worker processes (children of children included) of ``pid``."""
     found, pending = [], [pid]
     while pending:
         parent = pending.pop()
@@ -114,37 +211,19 @@ def _alive(pid: int) -> bool:
 
 def _has_states(checkpoint: Path) -> bool:
     try:
-        return torch.load(checkpoint, weights_only=False)["dataset_size"] > 0
+        return torch.load(checkpoint, weights_only=True)["family"]["dataset_size"] > 0
     except (FileNotFoundError, EOFError, RuntimeError):
         return False
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (["batchsize=3"], "unknown option 'batchsize'"),
-    (["batch_size=many"], "batch_size='many': expected int"),
-    (["textures=shiny"], "textures='shiny'"),
-    (["minutes"], "not key=value"),
-])
-def test_bad_options_fail_before_any_work(tmp_path, capsys, args, fragment):
-    assert main(["train", "--algo", "mindagger", f"runs_dir={tmp_path}", *args]) == 2
-    assert fragment in capsys.readouterr().err
-    assert not any(tmp_path.iterdir())
-
-
-def test_resume_refuses_to_change_the_data(tmp_path):
-    run = tiny_run(tmp_path, "mindagger")
-    with pytest.raises(ConfigError, match="image_size"):
-        RunDir.open(run.path, {"image_size": "32,32"})
-    with pytest.raises(ConfigError, match="no config.json"):
-        RunDir.open(tmp_path / "nowhere")
-
-
-def test_compare_trains_every_preset_and_writes_table_and_figure(tmp_path):
+def test_compare_trains_every_imitation_algorithm_and_writes_table_and_figure(tmp_path):
     from pipeline.compare import compare
 
-    overrides = {**TINY, "runs_dir": str(tmp_path), "run_name": "cmp", "learner_updates": "5"}
-    folder = compare(overrides, algos=("mindagger", "dagger"))
+    overrides = {**COMMON, **FAMILY["imitation"], "runs_dir": str(tmp_path), "run_name": "cmp",
+                 "learner_updates": "5", "nodes": "1", "eval.video": "false"}
+    folder = compare(overrides)
     table = (folder / "comparison.md").read_text()
-    assert "| mindagger |" in table and "| dagger |" in table
+    for algo in IMITATION:
+        assert f"| {algo} |" in table
+        assert (folder / algo / "metrics.csv").exists()
     assert (folder / "comparison.png").stat().st_size > 1000
-    assert (folder / "mindagger" / "metrics.csv").exists()

@@ -23,3 +23,20 @@ def test_readme_example_runs(index, tmp_path):
 def test_readme_shows_the_two_commands():
     text = (ROOT / "README.md").read_text()
     assert "make test" in text and "make train ALGO=mindagger" in text
+
+
+def test_readme_table_of_algorithms_is_the_one_table():
+    from pipeline.algorithms import markdown_table
+
+    assert markdown_table() in (ROOT / "README.md").read_text()
+
+
+def test_readme_option_keys_exist():
+    from pipeline.options import GROUPS, options
+
+    text, known = (ROOT / "README.md").read_text(), set(options())
+    group = "|".join(GROUPS)
+    quoted = re.findall(r"`((?:%s)\.[a-z_]+)(?:=[^`]*)?`" % group, text)  # `eval.episodes=8`
+    args = re.findall(r"[ \"]((?:%s)\.[a-z_]+)=" % group, " ".join(re.findall(r'ARGS="[^"]*"', text)))
+    unknown = sorted(k for k in set(quoted) | set(args) if k not in known)
+    assert not unknown, f"the README names options that do not exist: {unknown}"

@@ -268,3 +268,14 @@ def draw_episode_curve(episodes_csv, out_png, name: str = "", window: int = 20) 
                ylabel="return", title=f"{name}: training episode return ({len(returns)} "
                f"episodes, std {std:.3g})")
     return save_png(out_png, image)
+
+
+def draw_family_figures(run_path, family: str) -> list[Path]:
+    """Redraw a run's figures from its files: the imitation figures (vs agent runs and
+    dataset states) or the reinforcement-learning ones (vs frames, training episodes)."""
+    run_path = Path(run_path)
+    if family == "imitation":
+        return draw_run_figures(run_path / "metrics.csv", run_path / "figures")
+    episodes = run_path / "episodes.csv"
+    return draw_rl_figures(run_path / "metrics.csv", run_path / "figures",
+                           episodes_csv=episodes if episodes.exists() else None)

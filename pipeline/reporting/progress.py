@@ -1,4 +1,4 @@
-"""A tqdm progress bar for training: agent runs, frames/s, dataset size, last success."""
+"""A tqdm progress bar for training: agent runs, frames/s, dataset size, updates, last success."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from tqdm import tqdm
 class Progress:
     """Shows the trainer's state; refreshed at most twice a second."""
 
-    def __init__(self, trainer, enabled: bool = True):
-        self.trainer, self.enabled = trainer, enabled
-        total = trainer.config.minutes * 60 or None
-        self.bar = tqdm(total=total, unit="s", desc=trainer.config.algo, disable=not enabled,
+    def __init__(self, harness, enabled: bool = True):
+        self.trainer, self.enabled = harness, enabled
+        total = harness.config.budget.minutes * 60 or None
+        self.bar = tqdm(total=total, unit="s", desc=harness.config.algo, disable=not enabled,
                         bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
         self._last, self._shown = 0.0, 0.0
         self._frames0, self._t0 = None, time.monotonic()

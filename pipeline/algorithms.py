@@ -1,0 +1,92 @@
+"""The table of algorithms: each ``ALGO=`` name is a named configuration of parts.
+
+A row names the family whose one loop trains it (``imitation``: :mod:`pipeline.imitation`;
+``rl``: :mod:`pipeline.rl`), the parts that loop composes — the nodes' schedule and the
+dataset's write filter (:mod:`collectors`), the network and the loss (:mod:`losses`) — and its
+preset, the option values (:mod:`pipeline.options`) that differ from the defaults. The CLI,
+the collectors' parts, ``--help`` and the README's table are all read from here; a new
+algorithm is a new row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pipeline.errors import ConfigError
+
+IMITATION = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc")
+DQN, AC = ("dqn",), ("ppo", "a3c")
+RL = DQN + AC
+ALL = IMITATION + RL
+
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One ``ALGO=`` row: its family's loop and the parts it is made of."""
+
+    name: str
+    family: str
+    """'imitation' or 'rl': the loop that trains it."""
+    summary: str
+    network: str
+    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-a3c-d1d2' (CNN + 2 LSTMs)."""
+    loss: str
+    """'nll', 'dqn', 'ppo-depth' or 'a2c-depth'."""
+    schedule: str | None = None
+    """Who drives the nodes (collectors.schedules name); None: the learner's own policy."""
+    write_filter: str | None = None
+    """Which states the dataset keeps: 'disagreement', 'all', 'entropy'; None: no dataset."""
+    preset: dict = field(default_factory=dict)
+
+
+_RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
+             "world.test_suite": "labmaze-static", "nodes.count": 2, "optim.lr": 2.5e-4,
+             "optim.lr_final": 1.0, "budget.minutes": 15.0, "eval.episodes": 8}
+
+ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
+    Algorithm("mindagger", "imitation", "MinDagger (seed 000): alpha = 0.975^t mixture, keep "
+              "the states where learner and pi_t disagree", "seed000", "nll",
+              "alpha-decay", "disagreement"),
+    Algorithm("dagger", "imitation", "DAgger with beta decay (seed 001): beta0 * 0.95^t, keep "
+              "every state", "seed000", "nll", "beta-decay", "all"),
+    Algorithm("active-dagger", "imitation", "Deep Active DAgger: pi_t takes over where the "
+              "learner's entropy is high, keep those states", "seed000", "nll",
+              "entropy-gate", "entropy"),
+    Algorithm("expert-mindagger", "imitation", "Expert MinDagger: pi_t always drives, keep the "
+              "states where the learner disagrees", "seed000", "nll", "expert",
+              "disagreement"),
+    Algorithm("bc", "imitation", "behaviour cloning: pi_t always drives, keep every state",
+              "seed000", "nll", "expert", "all"),
+    Algorithm("dqn", "rl", "vision DQN (seed 002): epsilon-greedy nodes, frame-once replay, "
+              "target network", "seed000-q", "dqn", preset={
+                  **_RL_WORLD, "world.train_suite": "course-train",
+                  "world.test_suite": "course-test", "world.crop_bottom": True,
+                  "world.random_spawn": False, "world.reward": "progress", "loss.gamma": 0.4,
+                  "optim.lr": 1e-3, "optim.max_grad_norm": 10.0, "replay.capacity": 100_000,
+                  "replay.min_size": 2_000, "eval.episodes": 1}),
+    Algorithm("ppo", "rl", "appoNav (seed 003): asynchronous clipped PPO on NavA3C+D1D2 with "
+              "depth auxiliaries", "nav-a3c-d1d2", "ppo-depth", preset=dict(_RL_WORLD)),
+    Algorithm("a3c", "rl", "a3cNav (seed 003's baseline): one A2C step per worker unroll on "
+              "NavA3C+D1D2", "nav-a3c-d1d2", "a2c-depth", preset={
+                  **_RL_WORLD, "onpolicy.batches": 1, "onpolicy.epochs": 1,
+                  "loss.gae_lambda": 1.0, "optim.lr": 1e-4}),
+)}
+assert tuple(ALGORITHMS) == ALL
+
+
+def algorithm(name: str) -> Algorithm:
+    """The row of ``name``; a :class:`ConfigError` listing the algorithms otherwise."""
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        raise ConfigError(f"algo={name!r} is unknown; use one of {', '.join(ALGORITHMS)}") from None
+
+
+def markdown_table() -> str:
+    """The README's table of algorithms."""
+    rows = ["| `ALGO=` | family | network | loss | schedule | dataset keeps | what it is |",
+            "|---|---|---|---|---|---|---|"]
+    for a in ALGORITHMS.values():
+        rows.append(f"| `{a.name}` | {a.family} | {a.network} | {a.loss} | "
+                    f"{a.schedule or 'learner'} | {a.write_filter or '-'} | {a.summary} |")
+    return "\n".join(rows)

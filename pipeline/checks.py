@@ -1,0 +1,147 @@
+"""Checks of a whole :class:`~pipeline.options.Config` before any work starts.
+
+Every leaf that applies to the run's algorithm is checked for its type's sanity (no NaN or
+infinity in any float), its choices and its declared range; then the checks that involve
+several leaves or the machine: a budget is set, suites exist, layout indices exist, the node
+count fits the machine, replay sizes are ordered, the learner device exists, the logger's
+package is installed. Each failure is one :class:`ConfigError` line naming key, value and
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from pipeline.errors import ConfigError
+
+#: Agent nodes per CPU the check allows (each node renders its own world in a process).
+NODES_PER_CPU = 4
+#: Slots of the schedules' shared run counters (collectors.schedules.DEFAULT_MAX_NODES).
+MAX_NODES = 64
+
+
+def validate(config) -> None:
+    """Raise :class:`ConfigError` for the first bad option of ``config``."""
+    from pipeline.options import options
+
+    for key, (_, f, algos) in options().items():
+        if config.algo in algos:
+            _check_leaf(key, config.get(key), f.metadata)
+    _check_budget(config)
+    _check_world(config)
+    _check_nodes(config)
+    _check_family(config)
+    _check_device(config.device)
+    _check_logger(config.log.logger)
+
+
+def _fail(key: str, value, need: str):
+    raise ConfigError(f"option {key}={value!r}: {need}")
+
+
+def _check_leaf(key: str, value, meta: dict) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        _fail(key, value, "must be a finite number (NaN and infinity are refused)")
+    if meta["choices"] and value not in meta["choices"]:
+        _fail(key, value, f"use one of {', '.join(meta['choices'])}")
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is None and hi is None or isinstance(value, (bool, str, tuple)):
+        return
+    low_ok = lo is None or (value > lo if meta["lo_open"] else value >= lo)
+    high_ok = hi is None or (value < hi if meta["hi_open"] else value <= hi)
+    if not (low_ok and high_ok):
+        left, right = "(" if meta["lo_open"] else "[", ")" if meta["hi_open"] else "]"
+        _fail(key, value, f"must lie in {left}{'-inf' if lo is None else lo}, "
+                          f"{'inf' if hi is None else hi}{right}")
+
+
+def _check_budget(config) -> None:
+    b = config.budget
+    if not (b.minutes or b.learner_updates or (config.family == "imitation" and b.agent_runs)
+            or (config.family == "rl" and b.frames)):
+        raise ConfigError("no budget: set budget.minutes, budget.learner_updates or "
+                          + ("budget.agent_runs" if config.family == "imitation"
+                             else "budget.frames") + " above 0")
+
+
+def suite_size(name: str, key: str) -> int:
+    """How many layouts suite ``name`` holds; a :class:`ConfigError` naming ``key`` if none."""
+    from envs.suites import SUITES, load_suite
+
+    if name not in SUITES and not (name.endswith(".txt") and Path(name).is_file()):
+        _fail(key, name, f"no such suite; use one of {', '.join(SUITES)} or the path of an "
+                         "existing suite file ending in .txt")
+    try:
+        return len(load_suite(name))
+    except (OSError, ValueError) as err:
+        _fail(key, name, f"the suite file cannot be read ({err})")
+
+
+def _check_world(config) -> None:
+    w = config.world
+    size = w.image_size
+    if len(size) != 2 or min(size) < 8 or max(size) > 1024:
+        _fail("world.image_size", size, "give H,W between 8 and 1024, e.g. 48,64")
+    suite_size(w.train_suite, "world.train_suite")
+    count = suite_size(w.test_suite, "world.test_suite")
+    if config.eval.layouts > count:
+        _fail("eval.layouts", config.eval.layouts, f"the test suite {w.test_suite!r} has "
+              f"{count} layouts; use 0 (all) to {count}")
+
+
+def available_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _check_nodes(config) -> None:
+    cpus = available_cpus()
+    limit = min(MAX_NODES, NODES_PER_CPU * cpus)
+    if config.nodes.count > limit:
+        _fail("nodes.count", config.nodes.count, f"this machine has {cpus} CPUs and each node "
+              f"is a process rendering its own world; use at most {limit}")
+
+
+def _check_family(config) -> None:
+    if config.family == "rl" and config.algo == "dqn":
+        r, e = config.replay, config.explore
+        if not config.optim.batch_size <= r.min_size <= r.capacity:
+            _fail("replay.min_size", r.min_size, f"must lie between optim.batch_size="
+                  f"{config.optim.batch_size} and replay.capacity={r.capacity}")
+        if e.eps_end > e.eps_init:
+            _fail("explore.eps_end", e.eps_end, f"must not exceed explore.eps_init={e.eps_init}")
+    elif config.family == "rl":
+        h, w = observed_size(config)
+        if min(h, w) < 20:
+            _fail("world.image_size", config.world.image_size, "NavA3C+D1D2 needs frames of "
+                  "at least 20x20 after the crop, e.g. 24,32")
+    elif config.replay.min_size > config.replay.capacity:
+        _fail("replay.min_size", config.replay.min_size,
+              f"must not exceed replay.capacity={config.replay.capacity}")
+
+
+def observed_size(config) -> tuple[int, int]:
+    """(H, W) of the pixels the network sees, after the crop."""
+    h, w = config.world.image_size
+    return (h - h // 2 if config.world.crop_bottom else h), w
+
+
+def _check_device(device: str) -> None:
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            _fail("device", device, "no CUDA device is visible here; use device=cpu or auto")
+
+
+def _check_logger(kind: str) -> None:
+    from importlib.util import find_spec
+
+    package = {"tensorboard": "tensorboard", "wandb": "wandb", "mlflow": "mlflow"}.get(kind)
+    if package and find_spec(package) is None:
+        _fail("log.logger", kind, f"the {package} package is not installed; "
+              f".venv/bin/pip install {package} or use log.logger=csv")

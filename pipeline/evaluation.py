@@ -1,0 +1,364 @@
+"""Held-out evaluation through the agents' own TorchRL env, transforms and policy module.
+
+It drives what an agent node runs: ``env_factory(seed=...)`` wrapped by
+:class:`collectors._worker.NodeEnvFactory` (``InitTracker`` + ``node_id``) and the acting
+TensorDict policy (``MixturePolicy`` with a ``LearnerSchedule``, the epsilon-greedy Q policy in
+``EvalModePolicy``, the recurrent NavA3C+D1D2 actor) with the learner's ``state_dict`` loaded.
+Metrics come from the rollout TensorDicts (:class:`Episode`, :func:`summarise`): episode ``k``
+of layout ``i`` is seeded ``seed + i + k * len(suite)`` (env and torch), so a layout's episode
+does not depend on which other layouts are evaluated.
+
+:class:`EvalSpec` (picklable) says what to evaluate; :func:`evaluate_policy` evaluates in this
+process; :class:`pipeline.evaluator.Evaluator` in a spawned, low-priority process off the
+learner's path.
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Callable, Iterator
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from collectors._worker import NodeEnvFactory
+from envs.actions import NUM_ACTIONS
+from pipeline.reporting.video import EpisodeVideo
+
+#: Keys of :func:`evaluate_policy`'s result (all floats).
+METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes",
+           "return", "return_std", "successes", "success_lo", "success_hi")
+EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
+
+
+@dataclass
+class EvalSpec:
+    """What an evaluation needs; picklable (factories must be importable top-level callables,
+    or ``functools.partial`` of them) so that :class:`Evaluator` can send it to its process."""
+
+    env_factory: Callable
+    """``env_factory(seed=int)`` -> TorchRL env on an ``envs.make_env`` world of the held-out
+    suite, with the family's transforms appended (as the agent nodes' factory)."""
+    policy_factory: Callable
+    """``policy_factory()`` -> the acting TensorDict policy (same class the nodes run)."""
+    layouts: list | None = None
+    """Layout indices to drive; None: every layout of the suite, in order."""
+    episodes: int = 1
+    """Episodes per layout (>= 1)."""
+    seed: int = 0
+    """Base seed: episode k of layout i is seeded ``seed + i + k * len(suite)``."""
+    exploration: str = "deterministic"
+    """'deterministic' (greedy epsilon-greedy, the actor's mode) or 'random' (sampled)."""
+    max_steps: int = 100_000
+    """Cap on the steps of one episode (the env truncates itself at its time limit)."""
+    strict: bool = True
+    """Weights must match the policy's state_dict keys exactly."""
+
+    def __post_init__(self):
+        for name in ("env_factory", "policy_factory"):
+            if not callable(value := getattr(self, name)):
+                raise TypeError(f"EvalSpec.{name} must be callable, got {type(value).__name__}")
+        if self.exploration not in EXPLORATION:
+            raise ValueError(f"exploration={self.exploration!r} is unknown; use one of "
+                             f"{sorted(EXPLORATION)}")
+        if int(self.episodes) < 1:
+            raise ValueError(f"episodes={self.episodes} must be at least 1 (episodes per layout)")
+        if int(self.max_steps) < 1:
+            raise ValueError(f"max_steps={self.max_steps} must be at least 1")
+        if self.layouts is not None:
+            self.layouts = [int(i) for i in self.layouts]
+            if not self.layouts:
+                raise ValueError("layouts is empty; pass None to evaluate every layout")
+        self.episodes, self.seed, self.max_steps = (int(self.episodes), int(self.seed),
+                                                    int(self.max_steps))
+
+
+@dataclass
+class Episode:
+    """What one evaluation episode measured: geodesic metres to the goal at the start (SPL's
+    shortest path length l) and at the end, metres travelled (the sum of the position changes
+    per control step: SPL's p), steps where the executed action equals pi_t's label
+    ``expert_action``, and the return (undiscounted sum of the env's rewards)."""
+
+    success: bool = False
+    death: bool = False
+    steps: int = 0
+    start_distance: float = 0.0
+    final_distance: float = 0.0
+    path_length: float = 0.0
+    agreements: int = 0
+    reward_sum: float = 0.0
+
+    @property
+    def spl(self) -> float:
+        longest = max(self.path_length, self.start_distance)
+        return float(self.success) * (self.start_distance / longest if longest > 0 else 1.0)
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a success rate ``successes / n`` (95 % for z = 1.96);
+    exactly 0 at 0 successes and exactly 1 at ``n``."""
+    if int(n) < 1:
+        raise ValueError(f"n={n} must be at least 1 (the number of episodes)")
+    if not 0 <= successes <= n:
+        raise ValueError(f"successes={successes} must be in [0, n={n}]")
+    p, z2 = successes / n, z * z
+    denom = 1.0 + z2 / n
+    centre = (p + z2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / denom
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return lo, hi
+
+
+def _scalar(tensor: torch.Tensor) -> float:
+    return float(tensor.reshape(-1)[0])
+
+
+def episode_from_rollout(rollout: TensorDictBase) -> Episode:
+    """The :class:`Episode` of one ``env.rollout(...)`` (batch ``[T]``)."""
+    nxt = rollout.get("next")
+    position = rollout.get("position").double().numpy()
+    new_position = nxt.get("position").double().numpy()
+    path = 0.0
+    for before, after in zip(position, new_position):  # step by step, in float64
+        path += float(np.linalg.norm(after[:2] - before[:2]))
+    actions, labels = rollout.get("action").reshape(-1), rollout.get("expert_action").reshape(-1)
+    return Episode(success=bool(_scalar(nxt.get("success")[-1])),
+                   death=bool(_scalar(nxt.get("death")[-1])), steps=int(rollout.shape[0]),
+                   start_distance=_scalar(rollout.get("geodesic_distance")[0]),
+                   final_distance=_scalar(nxt.get("geodesic_distance")[-1]), path_length=path,
+                   agreements=int((actions == labels).sum()),
+                   reward_sum=float(nxt.get("reward").double().sum()))
+
+
+def summarise(episodes: list[Episode]) -> dict:
+    """:data:`METRICS` over ``episodes`` (floats; accuracy pools all decisions), the return's
+    mean and standard deviation, and the success count with its Wilson 95 % interval."""
+    if not episodes:
+        raise ValueError("no episodes to summarise")
+    mean = lambda values: float(np.mean(list(values)))
+    steps, successes = sum(e.steps for e in episodes), sum(e.success for e in episodes)
+    returns = np.array([e.reward_sum for e in episodes], dtype=np.float64)
+    lo, hi = wilson_interval(successes, len(episodes))
+    return {"success": mean(e.success for e in episodes),
+            "distance": mean(e.final_distance for e in episodes),
+            "accuracy": sum(e.agreements for e in episodes) / steps if steps else math.nan,
+            "episode_length": mean(e.steps for e in episodes),
+            "spl": mean(e.spl for e in episodes),
+            "death_rate": mean(e.death for e in episodes),
+            "episodes": float(len(episodes)),
+            "return": float(returns.mean()), "return_std": float(returns.std()),
+            "successes": float(successes), "success_lo": lo, "success_hi": hi}
+
+
+# -- weights ------------------------------------------------------------------------------
+def _as_mapping(weights) -> dict:
+    if isinstance(weights, TensorDictBase):
+        return dict(weights.flatten_keys(".").items())
+    if not isinstance(weights, Mapping):
+        raise TypeError(f"weights must be a state_dict (a mapping of names to tensors), got "
+                        f"{type(weights).__name__}")
+    return dict(weights)
+
+
+def _prefix_hint(missing: list, unexpected: list) -> str:
+    for short, long, verb in ((unexpected, missing, "lack"), (missing, unexpected, "carry")):
+        if short and len(short) == len(long):
+            prefixes = {l[: len(l) - len(s)] for s, l in zip(short, long) if l.endswith(s)}
+            if len(prefixes) == 1 and "" not in prefixes:
+                return f" The weights {verb} the prefix {prefixes.pop()!r}."
+    return ""
+
+
+def load_weights(policy: torch.nn.Module, weights, strict: bool = True) -> None:
+    """``policy.load_state_dict(weights, strict)`` with an error naming missing/unexpected keys."""
+    weights = _as_mapping(weights)
+    expected = set(policy.state_dict())
+    missing, unexpected = sorted(expected - set(weights)), sorted(set(weights) - expected)
+    if (strict and (missing or unexpected)) or (expected and len(missing) == len(expected)):
+        show = lambda keys: f"{keys[:6]}{' ...' if len(keys) > 6 else ''} ({len(keys)})"
+        raise ValueError(f"the weights do not fit the evaluation policy "
+                         f"{type(policy).__name__}: missing keys {show(missing)}, unexpected "
+                         f"keys {show(unexpected)}.{_prefix_hint(missing, unexpected)} Pass the "
+                         "state_dict() of the module class policy_factory builds (for "
+                         "MixturePolicy: its 'learner.*' entries), not a sub-module's.")
+    try:
+        policy.load_state_dict(weights, strict=strict)
+    except RuntimeError as err:
+        raise ValueError(f"the weights do not fit the evaluation policy "
+                         f"{type(policy).__name__} (shapes differ? build the policy with the "
+                         f"learner's network options): {err}") from err
+
+
+def snapshot_weights(weights) -> bytes:
+    """Detached CPU clones of ``weights``, serialised: the learner may go on training."""
+    state = {k: v.detach().to("cpu", copy=True) if isinstance(v, torch.Tensor) else v
+             for k, v in _as_mapping(weights).items()}
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    return buffer.getvalue()
+
+
+# -- in-process evaluation ----------------------------------------------------------------
+class EvalSession:
+    """The env and a checked policy of ``spec``, built once; :meth:`run` evaluates weights
+    (each run acts with a fresh ``policy_factory()`` policy, so no state leaks between runs)."""
+
+    def __init__(self, spec: EvalSpec):
+        if not isinstance(spec, EvalSpec):
+            raise TypeError(f"spec must be an EvalSpec, got {type(spec).__name__}")
+        self.spec = spec
+        self.env = NodeEnvFactory(spec.env_factory, node=0, seed=spec.seed, status_dir=None)()
+        self.base = self.env.base_env
+        if not hasattr(self.base, "select_layout"):
+            raise TypeError(f"env_factory built a {type(self.base).__name__}; the evaluation "
+                            "needs an envs.make_env world (NavTorchEnv) to choose layouts")
+        self.suite_size = len(self.base.task.layouts)
+        self.indices = self._indices(spec.layouts)
+        self._policy = self._make_policy()
+
+    def _indices(self, layouts) -> list[int]:
+        count = self.suite_size
+        indices = list(range(count)) if layouts is None else list(layouts)
+        bad = [i for i in indices if not 0 <= i < count]
+        if bad:
+            raise ValueError(f"layouts {bad} are out of range: the evaluation suite has {count} "
+                             f"layouts (0..{count - 1})")
+        return indices
+
+    def _make_policy(self):
+        with torch.random.fork_rng(devices=[]):  # initialising weights draws from torch's RNG
+            policy = self.spec.policy_factory()
+        if not isinstance(policy, torch.nn.Module):
+            raise TypeError(f"policy_factory must return a TensorDict policy (an nn.Module "
+                            f"reading and writing TensorDicts), got {type(policy).__name__}")
+        return policy
+
+    def rollouts(self, weights) -> Iterator[tuple[int, int, TensorDictBase]]:
+        """Load ``weights`` into a fresh policy, check one decision of it
+        (:func:`check_decision`), then yield ``(layout index, k, rollout)`` for every
+        (episode ``k``, layout), in :meth:`run`'s order."""
+        policy = self._policy if self._policy is not None else self._make_policy()
+        self._policy = None
+        load_weights(policy, weights, self.spec.strict)
+        policy.eval()
+        check_decision(policy, self.env, self.spec.exploration)
+        for k in range(self.spec.episodes):
+            for index in self.indices:
+                yield index, k, self.rollout(policy, index, self.spec.seed + index
+                                             + k * self.suite_size)
+
+    def run(self, weights, video_path=None) -> dict:
+        """Load ``weights`` and drive every (episode, layout); returns :data:`METRICS`."""
+        episodes = []
+        for index, k, rollout in self.rollouts(weights):
+            if video_path is not None and not episodes:
+                write_video(video_path, self.base.task.layouts[index], rollout)
+            episodes.append(episode_from_rollout(rollout))
+        return summarise(episodes)
+
+    def rollout(self, policy, index: int, seed: int) -> TensorDictBase:
+        """One episode on layout ``index``, env and torch seeded with ``seed``."""
+        self.base.select_layout(index)
+        self.env.set_seed(seed)
+        with torch.random.fork_rng(devices=[]):  # the caller's RNG state is left as it was
+            torch.manual_seed(seed)
+            with torch.no_grad(), set_exploration_type(EXPLORATION[self.spec.exploration]):
+                return self.env.rollout(self.spec.max_steps, policy, break_when_any_done=True)
+
+
+def check_decision(policy: torch.nn.Module, env, exploration: str = "deterministic") -> None:
+    """One decision of a copy of ``policy`` on ``env``'s (all-zero) fake observation: it must
+    write an ``action`` in 0..3 and, if it writes ``logits``, finite logits of the 4 actions.
+    Neither ``policy``, the env nor torch's RNG is touched. Raises TypeError / ValueError
+    naming the fix."""
+    probe, name = copy.deepcopy(policy), type(policy).__name__
+    tensordict = env.fake_tensordict().exclude("next")
+    with torch.random.fork_rng(devices=[]), torch.no_grad(), \
+            set_exploration_type(EXPLORATION[exploration]):
+        try:
+            out = probe(tensordict)
+        except Exception as err:
+            reason = _learner_output_problem(probe, tensordict)
+            if reason is None:
+                raise
+            raise TypeError(reason) from err
+    logits = out.get("logits", None)
+    if isinstance(logits, torch.Tensor):
+        if logits.shape[-1:] != (NUM_ACTIONS,):
+            raise ValueError(f"the policy {name} wrote logits of shape {tuple(logits.shape)} for "
+                             f"one view; the evaluation needs the logits of {NUM_ACTIONS} actions "
+                             "(forward, reverse, turn left, turn right): build the network with "
+                             f"num_actions={NUM_ACTIONS}")
+        if not torch.isfinite(logits).all():
+            raise ValueError(f"the policy {name} wrote non-finite logits; check its weights")
+    action = out.get("action", None)
+    if not isinstance(action, torch.Tensor) or action.is_floating_point():
+        raise TypeError(f"the policy {name} wrote no integer 'action' (got "
+                        f"{type(action).__name__}); it must write the action index in "
+                        f"0..{NUM_ACTIONS - 1}")
+    if action.numel() != 1 or not 0 <= int(action.reshape(-1)[0]) < NUM_ACTIONS:
+        raise ValueError(f"the policy {name} wrote action {action.tolist()} for one view; it "
+                         f"must be one index in 0..{NUM_ACTIONS - 1}")
+
+
+def _learner_output_problem(policy, tensordict) -> str | None:
+    """Why a plain pixels -> logits learner (``policy.learner``, as in MixturePolicy) failed,
+    if it returned something other than a tensor; None otherwise."""
+    learner = getattr(policy, "learner", None)
+    if not isinstance(learner, torch.nn.Module) or isinstance(learner, TensorDictModuleBase):
+        return None
+    pixels = tensordict.get(getattr(policy, "pixels_key", "pixels"), None)
+    if not isinstance(pixels, torch.Tensor):
+        return None
+    try:
+        out = learner(pixels.reshape(-1, *pixels.shape[-3:]))
+    except Exception:
+        return None
+    if isinstance(out, torch.Tensor):
+        return None
+    return (f"the network in {type(policy).__name__} returned {type(out).__name__}; the "
+            f"evaluation needs a tensor of logits of shape (B, {NUM_ACTIONS}) (pass the bare "
+            "network, not a TensorDictModule wrapper or a module with several outputs)")
+
+
+def evaluate_policy(spec: EvalSpec, weights, video_path=None) -> dict:
+    """Evaluate ``weights`` (a ``state_dict`` of the module ``spec.policy_factory`` builds) on
+    ``spec``'s layouts, in this process. With ``video_path`` the first episode (k = 0, first
+    layout) is written there (:class:`pipeline.reporting.video.EpisodeVideo`).
+
+    Returns floats: ``success`` (rate), ``distance`` (mean final geodesic metres), ``accuracy``
+    (fraction of all decisions equal to pi_t's label), ``episode_length``, ``spl``,
+    ``death_rate``, ``episodes``, ``return``/``return_std``, ``successes`` (count) and its
+    Wilson 95 % interval ``success_lo``/``success_hi``.
+    """
+    return EvalSession(spec).run(weights, video_path)
+
+
+def _action_prob(rollout: TensorDictBase, t: int, action: int) -> float | None:
+    if "probs" in rollout.keys():
+        return float(rollout.get("probs")[t].reshape(-1)[action])
+    if "logits" in rollout.keys():
+        return float(rollout.get("logits")[t].float().softmax(-1).reshape(-1)[action])
+    return None
+
+
+def write_video(path, layout, rollout: TensorDictBase, **options) -> EpisodeVideo:
+    """The MP4 of one rollout: every decision with its action (and probability), then the
+    final view; ``options`` go to :class:`EpisodeVideo` (``px``, ``min_height``, ...).
+    Returns the finished video (``frames``, ``last_frame``)."""
+    view = lambda td, t: {key: td.get(key)[t].numpy() for key in ("pixels", "position", "heading")}
+    actions = rollout.get("action").reshape(-1).tolist()
+    with EpisodeVideo(path, layout, **options) as video:
+        for t, action in enumerate(actions):
+            video.add(view(rollout, t), int(action), _action_prob(rollout, t, int(action)))
+        video.add(view(rollout.get("next"), len(actions) - 1))
+    return video

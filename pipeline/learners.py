@@ -1,0 +1,169 @@
+"""The update rules of the reinforcement-learning family: the algorithm-specific region of
+:func:`pipeline.rl.train`, chosen by the algorithm row's ``loss``.
+
+A learner owns its network, loss and optimiser. :meth:`learn` takes one worker batch and
+returns the training scalars of the updates it made (``None`` when it only stored the batch);
+:meth:`state` / :meth:`load_state` are its part of the checkpoint (plain data).
+
+* :class:`DQNLearner` (``dqn``, seed 002): the batch goes into the frame-once replay; after
+  ``replay.min_size`` transitions, ``replay.updates_per_batch`` TD steps on uniform samples
+  (n-step, double DQN), target updates, and epsilon decayed linearly with the frames.
+* :class:`ActorCriticLearner` (``ppo-depth`` / ``a2c-depth``, seed 003): every
+  ``onpolicy.batches`` unrolls, GAE, a standardised advantage and ``onpolicy.epochs`` steps on
+  clipped PPO (or A2C) + entropy + value + ``depth_coef`` * (CE(D1) + CE(D2)).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from pipeline import parts
+from pipeline.checks import observed_size
+
+
+def clipped_step(optimiser, parameters, loss: torch.Tensor, max_norm: float) -> float:
+    """Backward, clip the gradient norm, step; the norm before clipping."""
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    norm = torch.nn.utils.clip_grad_norm_(parameters, max_norm)
+    optimiser.step()
+    return float(norm)
+
+
+class DQNLearner:
+    """Off-policy: replay, TD updates, target network, epsilon schedule."""
+
+    TRAIN_KEYS = ("loss", "grad_norm", "td_error")
+
+    def __init__(self, cfg, harness, run_path):
+        from collectors.frame_replay import FrameReplay
+        from losses import make_dqn_loss, make_target_updater
+
+        self.cfg, self.h = cfg, harness
+        self.network = parts.build_network(*parts.network_spec(cfg)).to(harness.device)
+        self.loss = make_dqn_loss(self.network, gamma=cfg.loss.gamma,
+                                  double_dqn=cfg.loss.double_dqn, loss_function=cfg.loss.function)
+        self.updater = make_target_updater(self.loss, mode=cfg.target.mode,
+                                           interval=cfg.target.interval, tau=cfg.target.tau)
+        self.optimiser = parts.make_optimiser(cfg, self.network.parameters())
+        self.replay = FrameReplay(run_path / "replay", observed_size(cfg), cfg.replay.capacity,
+                                  seed=cfg.seed)
+        self._egreedy = None
+
+    def attach(self, policy) -> None:
+        """The nodes' policy: its epsilon module follows :meth:`epsilon`."""
+        self._egreedy = policy.module[-1]
+        self._egreedy.eps.fill_(self.epsilon())
+
+    def epsilon(self) -> float:
+        """Linear decay with the frames collected (exact on resume)."""
+        e = self.cfg.explore
+        done = min(self.h.counters["frames"] / e.eps_frames, 1.0)
+        return e.eps_init + (e.eps_end - e.eps_init) * done
+
+    def learn(self, batch) -> list[dict]:
+        cfg = self.cfg
+        self.replay.extend(batch)
+        self._egreedy.eps.fill_(self.epsilon())
+        out = []
+        if len(self.replay) >= cfg.replay.min_size:
+            for _ in range(cfg.replay.updates_per_batch):
+                out.append(self.update())
+                if self.h.budget_fraction() >= 1.0:
+                    break
+        return out  # epsilon changed at least: the loop pushes it with the weights
+
+    def update(self) -> dict:
+        cfg = self.cfg
+        self.network.train()
+        sample = self.replay.sample(cfg.optim.batch_size, gamma=cfg.loss.gamma,
+                                    n_steps=cfg.loss.n_steps).to(self.h.device)
+        out = self.loss(sample)
+        self.h.apply_learning_rate(self.optimiser)
+        norm = clipped_step(self.optimiser, self.network.parameters(), out["loss"],
+                            cfg.optim.max_grad_norm)
+        self.updater.step()
+        self.h.counters["learner_updates"] += 1
+        return {"loss": out["loss"], "grad_norm": norm, "td_error": sample.get("td_error")}
+
+    def columns(self) -> dict:
+        return {"epsilon": self.epsilon(), "replay_size": len(self.replay),
+                "replay_bytes_per_transition": self.replay.bytes_per_transition(),
+                "frame_bytes": self.replay.frame_bytes}
+
+    def state(self) -> dict:
+        self.replay.save()  # the cursor first: the frames are already on disk
+        return {"loss": self.loss.state_dict(), "replay_written": self.replay.written,
+                "updater_counter": getattr(self.updater, "counter", 0)}
+
+    def load_state(self, state: dict) -> None:
+        self.loss.load_state_dict(state["loss"])
+        if hasattr(self.updater, "counter"):
+            self.updater.counter = state["updater_counter"]
+
+
+class ActorCriticLearner:
+    """On-policy: stacked worker unrolls, GAE, PPO or A2C with the depth auxiliaries."""
+
+    TRAIN_KEYS = ("loss_objective", "loss_critic", "loss_entropy", "loss_depth1", "loss_depth2",
+                  "entropy", "grad_norm", "advantage_mean")
+
+    def __init__(self, cfg, harness, run_path):
+        from losses import A2CDepthLoss, PPODepthLoss
+
+        self.cfg, self.h, c = cfg, harness, cfg.loss
+        self.network = parts.build_network(*parts.network_spec(cfg)).to(harness.device)
+        core = parts.nav_policy(self.network).module[0]
+        kwargs = dict(value_network=core, lambda_depth1=c.depth_coef, lambda_depth2=c.depth_coef,
+                      gamma=c.gamma, lmbda=c.gae_lambda, entropy_coeff=c.entropy_coef,
+                      critic_coeff=c.critic_coef)
+        if cfg.algo == "ppo":
+            self.loss = PPODepthLoss(self.network, clip_epsilon=c.clip_epsilon, **kwargs)
+        else:
+            self.loss = A2CDepthLoss(self.network, **kwargs)
+        self.optimiser = parts.make_optimiser(cfg, self.network.parameters())
+        self._drop = [k for k in self.network.out_keys if isinstance(k, str)]
+        self._unrolls: list = []
+
+    def attach(self, policy) -> None:
+        """Nothing to follow: the nodes sample the policy with the weights they have."""
+
+    def learn(self, batch) -> list[dict] | None:
+        cfg = self.cfg
+        self._unrolls.append(batch.exclude(*self._drop).unsqueeze(0).to(self.h.device))
+        if len(self._unrolls) < cfg.onpolicy.batches:
+            return None
+        data = torch.cat(self._unrolls, 0).refine_names(..., "time")  # [unrolls, T]
+        self._unrolls = []
+        self.loss.compute_advantage(data)
+        advantage = data.get("advantage")
+        if cfg.loss.normalize_advantage and advantage.numel() > 1:
+            data.set("advantage", (advantage - advantage.mean()) / advantage.std().clamp_min(1e-6))
+        mean, out = float(advantage.mean()), []
+        for _ in range(cfg.onpolicy.epochs):
+            out.append({**self.update(data), "advantage_mean": mean})
+            if self.h.budget_fraction() >= 1.0:
+                break
+        return out
+
+    def update(self, data) -> dict:
+        out = self.loss(data)
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        self.h.apply_learning_rate(self.optimiser)
+        norm = clipped_step(self.optimiser, self.network.parameters(), total,
+                            self.cfg.optim.max_grad_norm)
+        self.h.counters["learner_updates"] += 1
+        return {**{k: out[k] for k in self.TRAIN_KEYS if k in out}, "grad_norm": norm}
+
+    def columns(self) -> dict:
+        return {"depth_coef": self.cfg.loss.depth_coef}
+
+    def state(self) -> dict:
+        return {}
+
+    def load_state(self, state: dict) -> None:
+        pass
+
+
+#: The algorithm row's ``loss`` -> its learner.
+LEARNERS = {"dqn": DQNLearner, "ppo-depth": ActorCriticLearner, "a2c-depth": ActorCriticLearner}

@@ -1,0 +1,287 @@
+"""The one option tree of every algorithm: dotted groups, documented leaves, checked values.
+
+A key is ``group.leaf`` (``eval.every_minutes=1``, ``loss.depth_coef=0``) or, where no other
+leaf has that name, the bare leaf (``minutes=17``, ``lr=1e-3``, ``textures=random``); a group
+that has a ``count`` leaf also takes the group name itself (``nodes=2`` is ``nodes.count=2``).
+Every leaf declares the algorithms it applies to; setting it for another algorithm is refused
+with a message naming the algorithms it does apply to. Values are parsed to the leaf's type and
+checked against its range before any work starts (:func:`pipeline.config.make_config`);
+every error is a :class:`~pipeline.errors.ConfigError` with a one-line message naming key,
+value and what is allowed.
+
+The defaults of the dataclasses are MinDagger's; :data:`pipeline.algorithms.ALGORITHMS` holds
+each algorithm's preset (the values that differ), so ``--help`` shows every algorithm's own
+defaults. :data:`RESUMABLE` lists the options a resumed run may change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+
+from pipeline.algorithms import AC, ALGORITHMS, ALL, DQN, IMITATION, RL, algorithm
+
+
+def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
+         hi_open=False):
+    """A documented leaf: ``algos`` it applies to, ``choices`` or a range [lo, hi]."""
+    meta = {"help": help, "choices": choices, "algos": tuple(algos), "lo": lo, "hi": hi,
+            "lo_open": lo_open, "hi_open": hi_open}
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class Budget:
+    """When the run ends: the first budget reached (0 = no limit)."""
+
+    minutes: float = _opt(17.0, "wall-clock minutes of training", lo=0)
+    agent_runs: int = _opt(0, "finished agent runs over all nodes", algos=IMITATION, lo=0)
+    frames: int = _opt(0, "env frames collected by all nodes", algos=RL, lo=0)
+    learner_updates: int = _opt(0, "learner updates", lo=0)
+
+
+@dataclass
+class World:
+    """The mazes the nodes train in and the held-out evaluation drives (envs.make_env)."""
+
+    image_size: tuple = _opt((48, 64), "rendered egocentric view H,W before the crop (e.g. "
+                             "48,64 or 48x64)")
+    crop_bottom: bool = _opt(True, "keep the bottom half of the view (seed 000: 60x160 of "
+                             "120x160)")
+    textures: str = _opt("static", "wall/floor textures, training and evaluation",
+                         choices=("static", "random"))
+    train_suite: str = _opt("course-train-200", "layouts the nodes train on (a suite name or "
+                            "a suite file ending in .txt)")
+    test_suite: str = _opt("course-test", "held-out layouts of the evaluation (never trained on)")
+    time_limit: float = _opt(30.0, "episode length in simulated seconds (10 steps per second)",
+                             lo=0, lo_open=True)
+    speed_action: bool = _opt(False, "drive at the softmax probability of the chosen action "
+                              "(seed 000 section 4)", algos=IMITATION)
+    random_spawn: bool = _opt(True, "spawn on a random cell with a random heading (DMLab's "
+                              "nav_maze_static); false: the layout's spawn", algos=RL)
+    reward: str = _opt("sparse", "'sparse': goal, death and apple rewards; 'progress': plus "
+                       "progress_scale per metre of geodesic progress (seed 002's arc-length "
+                       "reward)", choices=("sparse", "progress"), algos=RL)
+    progress_scale: float = _opt(1.0, "reward per metre of geodesic progress (reward=progress)",
+                                 algos=RL)
+    goal_reward: float = _opt(10.0, "reward for reaching the goal (ends the episode)", algos=RL)
+    death_reward: float = _opt(-10.0, "reward for entering lava or water (ends the episode)",
+                               algos=RL)
+    apple_reward: float = _opt(1.0, "reward per apple, each once per episode", algos=RL)
+
+
+@dataclass
+class Nodes:
+    """The agent nodes: collector worker processes, each driving its own world."""
+
+    count: int = _opt(1, "agent-node worker processes (on 2 CPUs one imitation node leaves "
+                      "the learner a core)", lo=1)
+    frames_per_batch: int = _opt(32, "env steps per worker batch (PPO/A3C: the unroll length)",
+                                 algos=RL, lo=1)
+    no_reversal: bool = _opt(True, "the network never turns left right after turning right (or "
+                             "the reverse), in the nodes and in evaluation: it removes two-step "
+                             "left/right cycles (pi_t does it in 3 of 3,840 steps)",
+                             algos=IMITATION)
+
+
+@dataclass
+class Schedule:
+    """Who drives the agent nodes: pi_t or the learner (collectors.schedules)."""
+
+    alpha_decay: float = _opt(0.975, "alpha = alpha_decay ** t, t = passes through the "
+                              "training mazes", algos=("mindagger",), lo=0, hi=1)
+    alpha_pass_runs: int = _opt(20, "agent runs (all nodes) per step of t (seed 000: its 20 "
+                                "training mazes); 0 = t counts each node's own runs",
+                                algos=("mindagger",), lo=0)
+    beta0: float = _opt(0.9, "initial beta (probability that pi_t drives)", algos=("dagger",),
+                        lo=0, hi=1)
+    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** trajectories",
+                             algos=("dagger",), lo=0, hi=1)
+    entropy_threshold: float = _opt(0.9, "entropy (nats) above which pi_t takes over and the "
+                                    "state is kept", algos=("active-dagger",), lo=0)
+
+
+@dataclass
+class Net:
+    """The learner's network and its data augmentation."""
+
+    dropout: float = _opt(0.1, "spatial dropout of the seed-000 network", algos=IMITATION,
+                          lo=0, hi=1, hi_open=True)
+    mirror: bool = _opt(True, "mirror half of each batch left-right, swapping the turn labels "
+                        "(the worlds are mirror-symmetric)", algos=IMITATION)
+
+
+@dataclass
+class Optim:
+    """The learner's optimiser."""
+
+    optimizer: str = _opt("adam", "optimiser", choices=("adam", "sgd", "rmsprop"))
+    lr: float = _opt(1e-3, "learning rate at the start", lo=0, lo_open=True)
+    lr_final: float = _opt(0.1, "learning rate at the end of the budget as a fraction of lr "
+                           "(cosine decay over the budget; 1 = constant)", lo=0, hi=1)
+    weight_decay: float = _opt(0.0, "L2 weight decay", lo=0)
+    max_grad_norm: float = _opt(40.0, "gradient norm clip", algos=RL, lo=0, lo_open=True)
+    batch_size: int = _opt(64, "states per learner update", algos=IMITATION + DQN, lo=1)
+    updates_per_push: int = _opt(25, "learner updates between two weight pushes to the nodes",
+                                 algos=IMITATION, lo=1)
+    threads: int = _opt(1, "torch threads of the learner process", lo=1, hi=256)
+
+
+@dataclass
+class Replay:
+    """The central dataset (imitation: the write-filtered MinDagger dataset; DQN: its replay)."""
+
+    capacity: int = _opt(200_000, "states kept (memmap under the run directory, oldest "
+                         "overwritten)", algos=IMITATION + DQN, lo=1)
+    min_size: int = _opt(64, "states stored before the learner starts", algos=IMITATION + DQN,
+                         lo=1)
+    updates_per_batch: int = _opt(4, "learner updates per collected worker batch", algos=DQN,
+                                  lo=1)
+
+
+@dataclass
+class Loss:
+    """The loss terms: DQN's TD error, clipped PPO / A2C with the depth auxiliaries."""
+
+    gamma: float = _opt(0.99, "discount factor (seed 002's DQN: 0.4)", algos=RL, lo=0, hi=1)
+    double_dqn: bool = _opt(False, "double DQN: online argmax, target value", algos=DQN)
+    n_steps: int = _opt(1, "n-step returns (1 = TD(0))", algos=DQN, lo=1, hi=100)
+    function: str = _opt("l2", "TD error loss", choices=("l2", "smooth_l1", "l1"), algos=DQN)
+    clip_epsilon: float = _opt(0.2, "PPO clip range epsilon", algos=("ppo",), lo=0, hi=1,
+                               lo_open=True, hi_open=True)
+    entropy_coef: float = _opt(0.01, "entropy bonus weight", algos=AC, lo=0)
+    critic_coef: float = _opt(0.5, "value loss weight", algos=AC, lo=0)
+    depth_coef: float = _opt(1.0, "weight of both depth losses (seed 003's D1/D2); 0 is the "
+                             "no-depth ablation (no depth is rendered)", algos=AC, lo=0)
+    gae_lambda: float = _opt(0.95, "GAE lambda (1 = n-step returns over the unroll)",
+                             algos=AC, lo=0, hi=1)
+    normalize_advantage: bool = _opt(True, "standardise the advantage per update", algos=AC)
+
+
+@dataclass
+class Explore:
+    """DQN's epsilon-greedy exploration, decayed linearly with the frames collected."""
+
+    eps_init: float = _opt(1.0, "epsilon at frame 0", algos=DQN, lo=0, hi=1)
+    eps_end: float = _opt(1e-4, "epsilon after eps_frames (seed 002: 1.0 -> 1e-4)", algos=DQN,
+                          lo=0, hi=1)
+    eps_frames: int = _opt(100_000, "frames over which epsilon falls linearly", algos=DQN, lo=1)
+
+
+@dataclass
+class Target:
+    """DQN's target network."""
+
+    mode: str = _opt("hard", "'hard' copy every interval updates or 'soft' Polyak averaging",
+                     choices=("hard", "soft"), algos=DQN)
+    interval: int = _opt(100, "learner updates between hard copies (seed 002: 100)", algos=DQN,
+                         lo=1)
+    tau: float = _opt(0.005, "soft update rate", algos=DQN, lo=0, hi=1, lo_open=True)
+
+
+@dataclass
+class OnPolicy:
+    """PPO / A3C updates: worker unrolls stacked into one [batches, frames_per_batch] batch."""
+
+    batches: int = _opt(4, "worker unrolls per learner update", algos=AC, lo=1)
+    epochs: int = _opt(3, "optimisation passes over each update's batch", algos=AC, lo=1)
+
+
+@dataclass
+class Eval:
+    """Held-out evaluation, in its own process on the weights of the moment."""
+
+    every_minutes: float = _opt(2.5, "minutes between two evaluations", lo=0, lo_open=True)
+    layouts: int = _opt(0, "evaluate on the first N test layouts (0 = all)", lo=0)
+    episodes: int = _opt(1, "seeded episodes per layout", lo=1)
+    greedy: bool = _opt(False, "argmax actions; false samples the policy with a fixed seed",
+                        algos=AC)
+    video: bool = _opt(True, "write an H.264 MP4 of the first episode of each evaluation")
+    nice: int = _opt(10, "CPU niceness of the evaluation process (0-19; higher leaves more CPU "
+                     "to the learner and the nodes)", lo=0, hi=19)
+
+
+@dataclass
+class Log:
+    """Run directory, logger and progress bar."""
+
+    logger: str = _opt("csv", "TorchRL logger", choices=("csv", "tensorboard", "wandb", "mlflow"))
+    every_updates: int = _opt(200, "learner updates between two logged training-scalar rows",
+                              lo=1)
+    runs_dir: str = _opt("runs", "parent folder of run directories")
+    run_name: str = _opt("", "run directory name (default: <algo>-<time>)")
+    progress: bool = _opt(True, "show a tqdm progress bar")
+
+
+GROUPS = {"budget": Budget, "world": World, "nodes": Nodes, "schedule": Schedule, "net": Net,
+          "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore, "target": Target,
+          "onpolicy": OnPolicy, "eval": Eval, "log": Log}
+
+
+@dataclass
+class Config:
+    """Every option of a run (see each leaf's help); build it with
+    :func:`pipeline.config.make_config`."""
+
+    algo: str = _opt("mindagger", "algorithm (see pipeline.algorithms)",
+                     choices=tuple(ALGORITHMS))
+    seed: int = _opt(0, "run seed: nodes, sampling, network initialisation, evaluation")
+    device: str = _opt("auto", "learner device: auto (cuda when available), cpu or cuda",
+                       choices=("auto", "cpu", "cuda"))
+    budget: Budget = field(default_factory=Budget)
+    world: World = field(default_factory=World)
+    nodes: Nodes = field(default_factory=Nodes)
+    schedule: Schedule = field(default_factory=Schedule)
+    net: Net = field(default_factory=Net)
+    optim: Optim = field(default_factory=Optim)
+    replay: Replay = field(default_factory=Replay)
+    loss: Loss = field(default_factory=Loss)
+    explore: Explore = field(default_factory=Explore)
+    target: Target = field(default_factory=Target)
+    onpolicy: OnPolicy = field(default_factory=OnPolicy)
+    eval: Eval = field(default_factory=Eval)
+    log: Log = field(default_factory=Log)
+
+    @property
+    def family(self) -> str:
+        return algorithm(self.algo).family
+
+    def get(self, key: str):
+        group, _, leaf = key.rpartition(".")
+        return getattr(getattr(self, group) if group else self, leaf)
+
+    def to_dict(self) -> dict:
+        """The options that apply to ``algo``, nested by group (what ``config.json`` holds)."""
+        out: dict = {}
+        for key, (_, _, algos) in options().items():
+            if self.algo in algos:
+                group, _, leaf = key.rpartition(".")
+                (out.setdefault(group, {}) if group else out)[leaf] = self.get(key)
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+
+#: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
+RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
+             "eval.every_minutes", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
+             "log.logger", "log.every_updates", "log.progress", "optim.threads", "device")
+#: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
+EVAL_OVERRIDES = ("world.test_suite", "world.textures", "eval.layouts", "eval.episodes",
+                  "eval.video", "eval.greedy", "seed", "device")
+
+
+# -- keys ------------------------------------------------------------------------------------
+def options() -> dict[str, tuple[type, dataclasses.Field, tuple]]:
+    """Every key: ``{"loss.depth_coef": (Loss, its Field, algorithms it applies to)}``."""
+    out = {}
+    for f in dataclasses.fields(Config):
+        cls = GROUPS.get(f.name)
+        if cls is None:
+            out[f.name] = (Config, f, f.metadata["algos"])
+            continue
+        for leaf in dataclasses.fields(cls):
+            out[f"{f.name}.{leaf.name}"] = (cls, leaf, leaf.metadata["algos"])
+    return out

@@ -1,0 +1,178 @@
+"""The parts an algorithm row names, built from a config: worlds, networks, acting policies.
+
+One place builds each part, so the agent nodes, the evaluation process and
+:func:`pipeline.agent.load_agent` all drive the same env (with the same transforms) and the
+same TensorDict policy module:
+
+* :class:`WorldFactory` — picklable ``envs.make_env`` factory (+ the family's transforms);
+* :func:`build_network` / :func:`network_spec` — the learner's network from plain options
+  (what ``policy.pt`` stores to rebuild it);
+* :class:`PolicyFactory` — the acting policy of the nodes (``role="nodes"``) or of the
+  evaluation (``role="eval"``: the learner alone drives, greedily where the family is greedy).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torchrl.envs import Compose
+
+import envs
+from envs.actions import NUM_ACTIONS
+from pipeline.algorithms import algorithm
+from pipeline.checks import observed_size
+
+
+def env_options(cfg) -> dict:
+    """``envs.NavConfig`` options of the training and evaluation worlds (suite apart)."""
+    w = cfg.world
+    options = {"image_size": tuple(w.image_size), "crop_bottom": w.crop_bottom,
+               "time_limit": w.time_limit, "depth": uses_depth(cfg)}
+    if cfg.family == "imitation":
+        return {**options, "speed_action": w.speed_action}
+    return {**options, "random_spawn": w.random_spawn, "goal_reward": w.goal_reward,
+            "death_reward": w.death_reward, "apple_reward": w.apple_reward,
+            "progress_reward": w.progress_scale if w.reward == "progress" else 0.0}
+
+
+def uses_depth(cfg) -> bool:
+    """Only the depth auxiliaries of PPO / A3C need rendered depth."""
+    return algorithm(cfg.algo).network == "nav-a3c-d1d2" and cfg.loss.depth_coef > 0
+
+
+class NavTransforms:
+    """Picklable: the env transforms NavA3C+D1D2 needs (previous action/reward, LSTM primers)."""
+
+    def __init__(self, net_options: dict):
+        self.net_options = dict(net_options)
+
+    def __call__(self) -> Compose:
+        from losses import PrevActionReward, make_nav_a3c_d1d2
+
+        nav = make_nav_a3c_d1d2(**self.net_options)
+        return Compose(PrevActionReward(nav.config.num_actions), nav.make_primers())
+
+
+class WorldFactory:
+    """Picklable env factory: ``envs.make_env(suite, textures, **options)`` + transforms.
+
+    Called as ``factory(seed=...)`` in each node and in the evaluation process.
+    """
+
+    def __init__(self, suite: str, textures: str, options: dict, transforms=None):
+        self.suite, self.textures = suite, textures
+        self.options, self.transforms = dict(options), transforms
+
+    def __call__(self, seed: int | None = None):
+        env = envs.make_env(seed=seed, suite=self.suite, textures=self.textures, **self.options)
+        return env if self.transforms is None else env.append_transform(self.transforms())
+
+
+def world_factory(cfg, suite: str | None = None) -> WorldFactory:
+    """The training world (default) or the world of ``suite``, with the network's transforms."""
+    kind, options = network_spec(cfg)
+    transforms = NavTransforms(options) if kind == "nav-a3c-d1d2" else None
+    return WorldFactory(suite or cfg.world.train_suite, cfg.world.textures, env_options(cfg),
+                        transforms)
+
+
+# -- networks ---------------------------------------------------------------------------------
+def network_spec(cfg) -> tuple[str, dict]:
+    """(kind, options) that rebuild the learner's network with :func:`build_network`."""
+    kind = algorithm(cfg.algo).network
+    in_hw = list(observed_size(cfg))
+    if kind == "seed000":
+        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout}
+    return kind, {"in_hw": in_hw}
+
+
+def build_network(kind: str, options: dict) -> nn.Module:
+    """The network of ``kind`` ('seed000', 'seed000-q', 'nav-a3c-d1d2')."""
+    from losses import Seed000Net, make_nav_a3c_d1d2, make_q_network
+
+    options = {**options, "in_hw": tuple(options["in_hw"])}
+    if kind == "seed000":
+        return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0))
+    if kind == "seed000-q":
+        return make_q_network(in_hw=options["in_hw"], dropout=0.0)
+    if kind == "nav-a3c-d1d2":
+        return make_nav_a3c_d1d2(**options).network
+    raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q or nav-a3c-d1d2")
+
+
+# -- acting policies ----------------------------------------------------------------------------
+def schedule_and_filter(cfg):
+    """The imitation row's node schedule and dataset write filter, with the run's options."""
+    from collectors import make_parts
+
+    row, s = algorithm(cfg.algo), cfg.schedule
+    kwargs = {"alpha-decay": {"decay": s.alpha_decay, "pass_runs": s.alpha_pass_runs or None},
+              "beta-decay": {"beta0": s.beta0, "gamma": s.beta_decay},
+              "entropy-gate": {"threshold": s.entropy_threshold}}.get(row.schedule, {})
+    return make_parts(row.schedule, row.write_filter, **kwargs)
+
+
+class PolicyFactory:
+    """Picklable: builds the acting TensorDict policy of a run around a network.
+
+    ``PolicyFactory(cfg_dict, role)()`` builds a fresh network and its policy (what the
+    evaluation process loads weights into); :meth:`wrap` puts a given network in the policy.
+    Roles: ``"nodes"`` (the agent nodes' policy: the schedule's mixture, epsilon-greedy, or the
+    sampled recurrent actor) and ``"eval"`` (the learner alone: alpha = 0, epsilon = 0).
+    """
+
+    def __init__(self, cfg, role: str = "eval", schedule=None):
+        if role not in ("nodes", "eval"):
+            raise ValueError(f"role={role!r}: use 'nodes' or 'eval'")
+        self.cfg, self.role, self.schedule = cfg, role, schedule
+
+    def __call__(self):
+        return self.wrap(build_network(*network_spec(self.cfg)))
+
+    def wrap(self, network: nn.Module):
+        cfg, kind = self.cfg, algorithm(self.cfg.algo).network
+        if kind == "seed000":
+            from collectors import LearnerSchedule, MixturePolicy
+
+            schedule = self.schedule if self.role == "nodes" else LearnerSchedule()
+            return MixturePolicy(network, schedule, seed=cfg.seed,
+                                 speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal)
+        if kind == "seed000-q":
+            from collectors.rl_nodes import EvalModePolicy
+            from losses import make_egreedy_policy
+
+            e = cfg.explore
+            return EvalModePolicy(make_egreedy_policy(network, eps_init=e.eps_init,
+                                                      eps_end=e.eps_end,
+                                                      annealing_num_steps=e.eps_frames))
+        return nav_policy(network)
+
+    def exploration(self) -> str:
+        """How the evaluation samples: 'deterministic' (argmax) or 'random' (seeded draws)."""
+        if algorithm(self.cfg.algo).network == "nav-a3c-d1d2" and not self.cfg.eval.greedy:
+            return "random"
+        return "deterministic"
+
+
+def nav_policy(network):
+    """The sampled NavA3C+D1D2 actor sharing ``network``'s modules (the depth heads unused)."""
+    from tensordict.nn import TensorDictSequential
+    from torchrl.data import Categorical
+    from torchrl.modules import ProbabilisticActor
+
+    core = TensorDictSequential(*[m for m in network.module if not _is_depth_head(m)])
+    return ProbabilisticActor(core, in_keys=["logits"], out_keys=["action"],
+                              distribution_class=torch.distributions.Categorical,
+                              spec=Categorical(NUM_ACTIONS), return_log_prob=True)
+
+
+def _is_depth_head(module) -> bool:
+    return any(str(k).startswith("depth") for k in getattr(module, "out_keys", []))
+
+
+def make_optimiser(cfg, parameters) -> torch.optim.Optimizer:
+    """``optim.optimizer`` at ``optim.lr`` with ``optim.weight_decay`` (every family)."""
+    o = cfg.optim
+    kind = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD,
+            "rmsprop": torch.optim.RMSprop}[o.optimizer]
+    return kind(parameters, lr=o.lr, weight_decay=o.weight_decay)

@@ -1,0 +1,78 @@
+"""The reinforcement-learning family's one loop: DQN (seed 002), PPO and A3C (seed 003).
+
+The algorithm row's ``loss`` picks the update rule (:data:`pipeline.learners.LEARNERS`); the
+loop is the same for all three. Reading order of :func:`train`:
+
+1. build: the learner (network, loss, optimiser; DQN's replay), restore, the nodes' policy on
+   an acting copy of the network, the collector workers (:class:`collectors.rl_nodes.RLNodes`);
+2. for each worker batch: log finished training episodes (``episodes.csv``), count frames,
+   record the policy lag, ``learner.learn(batch)``; when it updated, push the weights;
+   ``h.step``; stop when the budget is spent;
+3. the harness ends the session: final evaluation, worker shutdown, checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import torch
+
+from collectors.rl_nodes import RLNodes
+from pipeline import parts
+from pipeline.algorithms import algorithm
+from pipeline.harness import Harness
+from pipeline.learners import LEARNERS
+from pipeline.reporting.episodes import EpisodeLog
+from pipeline.rundir import RunDir
+
+
+def train(run: RunDir) -> dict:
+    """Train the run's reinforcement-learning algorithm until its budget is spent."""
+    cfg, h = run.config, Harness(run)
+    learner = LEARNERS[algorithm(cfg.algo).loss](cfg, h, run.path)
+    family = h.restore(learner.network, learner.optimiser)
+    if family is not None:
+        learner.load_state(family)
+    acting = h.acting_copy(learner.network)
+    policy = parts.PolicyFactory(cfg, "nodes").wrap(acting)
+    learner.attach(policy)
+    nodes = RLNodes(parts.world_factory(cfg), policy, num_nodes=cfg.nodes.count,
+                    seed=cfg.seed + 1000 * h.counters["evaluations"], run_dir=run.path,
+                    frames_per_batch=cfg.nodes.frames_per_batch)
+    episodes = EpisodeLog(run.path / "episodes.csv")
+    lags, rate = [], {"frames": h.counters["frames"], "time": time.monotonic()}
+
+    def columns() -> dict:
+        now, frames = time.monotonic(), h.counters["frames"]
+        fps = (frames - rate["frames"]) / max(now - rate["time"], 1e-6)
+        rate.update(frames=frames, time=now)
+        lag = torch.cat(lags) if lags else torch.zeros(0)
+        lags.clear()
+        return {"frames": frames, "train_episodes": len(episodes.returns),
+                "frames_per_second": round(fps, 1),
+                "policy_lag_mean": float(lag.mean()) if lag.numel() else math.nan,
+                "policy_lag_max": float(lag.max()) if lag.numel() else math.nan,
+                **episodes.window(), "reward_curve_std": episodes.curve_std(),
+                **learner.columns()}
+
+    with h.session(nodes, policy, learner.network, learner.optimiser, state=learner.state,
+                   columns=columns, train_keys=learner.TRAIN_KEYS):
+        for batch in nodes.batches():
+            if h.done():  # e.g. a resumed run whose budget is already spent
+                break
+            episodes.add(batch, h.counters["frames"])
+            h.counters["frames"] += batch.numel()
+            lags.append(nodes.lag(batch).float())
+            # -- the algorithm-specific region: the learner's update rule ---------------------
+            updates = learner.learn(batch)
+            if updates is not None:
+                h.sync(acting, learner.network)
+                nodes.update_policy_weights_()
+                h.pushed()
+            for scalars in updates or [None]:
+                h.step(scalars)
+            if h.done():
+                break
+    episodes.reset_partials()
+    return h.last_row

@@ -1,0 +1,111 @@
+"""The one option tree: grammar, per-algorithm defaults and checks, errors before any work."""
+
+import math
+
+import pytest
+
+from pipeline.__main__ import main
+from pipeline.algorithms import ALGORITHMS, ALL, markdown_table
+from pipeline.errors import ConfigError
+from pipeline.config import help_text, make_config, preset
+from pipeline.options import RESUMABLE, options
+from pipeline.rundir import RunDir
+
+
+@pytest.mark.parametrize("algo", ALL)
+def test_one_grammar_works_for_every_algorithm(algo):
+    config = make_config(algo, {"minutes": "3", "lr": "1e-3", "eval.every_minutes": "1",
+                                "log.logger": "csv", "nodes": "2", "seed": "4"})
+    assert config.budget.minutes == 3.0 and config.optim.lr == 1e-3
+    assert config.eval.every_minutes == 1.0 and config.nodes.count == 2 and config.seed == 4
+    assert make_config(algo, {"every_minutes": "2"}).eval.every_minutes == 2.0
+
+
+@pytest.mark.parametrize("algo, args, fragment", [
+    ("mindagger", ["minutes=nan"], "budget.minutes=nan: must be a finite number"),
+    ("ppo", ["lr=inf"], "optim.lr=inf: must be a finite number"),
+    ("dqn", ["gamma=-inf"], "loss.gamma=-inf: must be a finite number"),
+    ("mindagger", ["alpha_decay=3"], "schedule.alpha_decay=3.0: must lie in [0, 1]"),
+    ("dagger", ["beta0=1.5"], "schedule.beta0=1.5: must lie in [0, 1]"),
+    ("ppo", ["clip_epsilon=1"], "loss.clip_epsilon=1.0: must lie in (0, 1)"),
+    ("mindagger", ["batch_size=0"], "optim.batch_size=0: must lie in [1, inf]"),
+    ("dqn", ["eps_frames=0"], "explore.eps_frames=0: must lie in [1, inf]"),
+    ("mindagger", ["test_suite=course-tst"], "world.test_suite='course-tst': no such suite"),
+    ("ppo", ["train_suite=nowhere.txt"], "world.train_suite='nowhere.txt': no such suite"),
+    ("mindagger", ["eval.layouts=99"], "eval.layouts=99: the test suite 'course-test' has 10"),
+    ("mindagger", ["nodes=65"], "nodes.count=65: this machine has"),
+    ("mindagger", ["beta0=0.5"], "'schedule.beta0' applies to algo dagger only, not mindagger"),
+    ("ppo", ["replay.capacity=5"], "'replay.capacity' applies to algo"),
+    ("dqn", ["loss.depth_coef=0"], "applies to algo ppo, a3c only, not dqn"),
+    ("mindagger", ["eval_every_minutes=1"], "did you mean 'eval.every_minutes'"),
+    ("ppo", ["loss.depth_cof=0"], "did you mean 'loss.depth_coef'"),
+    ("mindagger", ["batch_size=many"], "optim.batch_size='many': expected int"),
+    ("mindagger", ["textures=shiny"], "world.textures='shiny': use one of static, random"),
+    ("mindagger", ["minutes"], "not key=value"),
+    ("ppo", ["minutes=0"], "no budget"),
+    ("dqn", ["replay.min_size=10", "batch_size=64"], "replay.min_size=10"),
+    ("ppo", ["image_size=16,16"], "at least 20x20"),
+    ("mindagger", ["log.logger=nosuch"], "log.logger='nosuch': use one of csv"),
+])
+def test_bad_values_exit_2_with_one_line_and_no_run_directory(tmp_path, capsys, algo, args,
+                                                              fragment):
+    assert main(["train", "--algo", algo, f"runs_dir={tmp_path}", *args]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err, err
+    assert err.count("\n") == 1 and err.startswith("error: ")
+    assert not any(tmp_path.iterdir())
+
+
+def test_every_float_leaf_refuses_nan(capsys):
+    for algo in ALL:
+        config = preset(algo)
+        for key, (_, f, algos) in options().items():
+            if algo in algos and isinstance(config.get(key), float):
+                with pytest.raises(ConfigError, match="finite"):
+                    make_config(algo, {key: "nan"})
+
+
+def test_help_lists_each_algorithms_own_options_and_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--algo", "ppo", "--help"])
+    listing = capsys.readouterr().out
+    assert "loss.depth_coef=1.0" in listing and "replay.capacity" not in listing
+    assert "budget.minutes=15.0" in listing
+    assert "replay.capacity=100000" in help_text("dqn")
+    assert "replay.capacity=200000" in help_text("mindagger")
+    assert "schedule.beta0" in help_text("dagger") and "schedule.beta0" not in help_text("bc")
+
+
+def test_one_table_of_algorithms_with_one_spelling():
+    assert tuple(ALGORITHMS) == ALL
+    table = markdown_table()
+    for name, row in ALGORITHMS.items():
+        assert f"| `{name}` | {row.family} |" in table
+    assert make_config("active-dagger").algo == "active-dagger"
+    with pytest.raises(ConfigError, match="unknown; use one of mindagger"):
+        make_config("deep_active_dagger")
+
+
+def test_resume_may_change_only_the_resumable_options(tmp_path):
+    config = make_config("ppo", {"runs_dir": str(tmp_path), "run_name": "r"})
+    run = RunDir.create(config)
+    with pytest.raises(ConfigError, match="cannot change here"):
+        RunDir.resume(run.path, {"loss.gamma": "0.5"})
+    with pytest.raises(ConfigError, match="cannot change here"):
+        RunDir.resume(run.path, {"image_size": "32,32"})
+    assert RunDir.resume(run.path, {"minutes": "3"}).config.budget.minutes == 3.0
+    assert "budget.minutes" in RESUMABLE and "world.image_size" not in RESUMABLE
+    with pytest.raises(ConfigError, match="no config.json"):
+        RunDir.resume(tmp_path / "nowhere")
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "config.json").write_text("")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        RunDir.resume(tmp_path / "broken")
+
+
+def test_config_round_trips_through_its_json(tmp_path):
+    for algo in ALL:
+        config = make_config(algo, {"runs_dir": str(tmp_path), "run_name": algo, "lr": "0.002"})
+        run = RunDir.create(config)
+        again = RunDir.read(run.path).config
+        assert again == config and math.isclose(again.optim.lr, 0.002)
