@@ -82,14 +82,17 @@ class WorkerInit:
         status_dir: where the node's status and error files go.
         threads: torch threads per worker (the renderer/BLAS caps come from
             :func:`child_environment`; set here too for anything loaded later).
+        nice: CPU niceness added to the worker (0: as the main process).
     """
 
-    def __init__(self, status_dir: str | Path, threads: int = 1):
-        self.status_dir, self.threads = str(status_dir), int(threads)
+    def __init__(self, status_dir: str | Path, threads: int = 1, nice: int = 0):
+        self.status_dir, self.threads, self.nice = str(status_dir), int(threads), int(nice)
         self.parent = os.getpid()
 
     def __call__(self) -> None:
         die_with_parent(self.parent)
+        if self.nice:
+            os.nice(self.nice)
         for name in GL_THREAD_VARIABLES:
             os.environ.setdefault(name, str(self.threads))
         torch.set_num_threads(self.threads)

@@ -76,6 +76,8 @@ class AgentNodes:
             smaller value makes pause/shutdown more responsive; runs span several chunks).
         max_steps_per_run: cut a run after this many steps (``None``: the env's own limit).
         worker_threads: renderer/BLAS threads per worker (``LP_NUM_THREADS`` etc.).
+        worker_nice: CPU niceness added to each worker process: above 0, the workers yield
+            the CPU to the learner (nice 0) when something else (an evaluation) wants it too.
         watchdog_interval: seconds between two health checks of the workers.
         shutdown_timeout: bound on :meth:`shutdown` in seconds.
         weight_push_timeout: bound on one weight push; a push that does not return in time
@@ -89,7 +91,8 @@ class AgentNodes:
                  dataset: ReplayBuffer, *, num_nodes: int = 2, seed: int = 0,
                  run_dir: str | Path | None = None, frames_per_batch: int = 32,
                  max_steps_per_run: int | None = None, worker_threads: int = 1,
-                 watchdog_interval: float = 0.5, shutdown_timeout: float = 10.0,
+                 worker_nice: int = 0, watchdog_interval: float = 0.5,
+                 shutdown_timeout: float = 10.0,
                  weight_push_timeout: float = 30.0, **collector_kwargs):
         self._check_args(env_factory, policy, dataset, num_nodes)
         self.policy, self.dataset, self.num_nodes = policy, dataset, int(num_nodes)
@@ -99,6 +102,7 @@ class AgentNodes:
         self._failure: AgentNodeError | None = None
         self._closed = False
         self._version = 0
+        self.worker_nice = int(worker_nice)
         self.collector = self._make_collector(env_factory, frames_per_batch, max_steps_per_run,
                                               worker_threads, collector_kwargs)
         self._stop, self._poll_lock = threading.Event(), threading.Lock()
@@ -136,7 +140,7 @@ class AgentNodes:
              for i, s in enumerate(self.seeds)],
             self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
             max_frames_per_traj=max_steps_per_run, track_policy_version=True,
-            init_fn=_worker.WorkerInit(self.status_dir, worker_threads),
+            init_fn=_worker.WorkerInit(self.status_dir, worker_threads, self.worker_nice),
             collector_class=_worker.ReportingCollector, weight_sync_schemes={"policy": scheme},
             auto_register_policy_transforms=False, **self._delivery_kwargs(), **collector_kwargs)
 

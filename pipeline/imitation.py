@@ -42,7 +42,8 @@ def train(run: RunDir) -> dict:
     acting = h.acting_copy(net)
     policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(acting)
     nodes = make_agent_nodes(parts.world_factory(cfg), policy, dataset,
-                             num_nodes=cfg.nodes.count, seed=cfg.seed + h.counters["evaluations"])
+                             num_nodes=cfg.nodes.count, seed=cfg.seed + h.counters["evaluations"],
+                             worker_nice=cfg.nodes.nice)
     augment_rng = torch.Generator().manual_seed(cfg.seed)
 
     def state() -> dict:

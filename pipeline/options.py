@@ -79,6 +79,9 @@ class Nodes:
                       "the learner a core)", lo=1)
     frames_per_batch: int = _opt(32, "env steps per worker batch (PPO/A3C: the unroll length)",
                                  algos=RL, lo=1)
+    nice: int = _opt(5, "CPU niceness of the node processes (0-19): while an evaluation runs, "
+                     "the nodes share their CPU with it and the learner keeps its own",
+                     lo=0, hi=19)
     no_reversal: bool = _opt(True, "the network never turns left right after turning right (or "
                              "the reverse), in the nodes and in evaluation: it removes two-step "
                              "left/right cycles (pi_t does it in 3 of 3,840 steps)",
@@ -198,8 +201,8 @@ class Eval:
     greedy: bool = _opt(False, "argmax actions; false samples the policy with a fixed seed",
                         algos=AC)
     video: bool = _opt(True, "write an H.264 MP4 of the first episode of each evaluation")
-    nice: int = _opt(10, "CPU niceness of the evaluation process (0-19; higher leaves more CPU "
-                     "to the learner and the nodes)", lo=0, hi=19)
+    nice: int = _opt(5, "CPU niceness of the evaluation process (0-19): at nodes.nice it shares "
+                     "the nodes' CPU, higher leaves more of it to them", lo=0, hi=19)
 
 
 @dataclass
@@ -267,7 +270,7 @@ class Config:
 #: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
 RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
              "eval.every_minutes", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
-             "log.logger", "log.every_updates", "log.progress", "optim.threads", "device")
+             "nodes.nice", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "seed", "device")

@@ -39,7 +39,7 @@ def train(run: RunDir) -> dict:
     learner.attach(policy)
     nodes = RLNodes(parts.world_factory(cfg), policy, num_nodes=cfg.nodes.count,
                     seed=cfg.seed + 1000 * h.counters["evaluations"], run_dir=run.path,
-                    frames_per_batch=cfg.nodes.frames_per_batch)
+                    frames_per_batch=cfg.nodes.frames_per_batch, worker_nice=cfg.nodes.nice)
     episodes = EpisodeLog(run.path / "episodes.csv")
     lags, rate = [], {"frames": h.counters["frames"], "time": time.monotonic()}
 

@@ -40,11 +40,11 @@ def faulty_env(seed, faulty_seed, hard):
 PARTS = {"mindagger": ("alpha-decay", "disagreement"), "dagger": ("beta-decay", "all")}
 
 
-def build(tmp_path, env_factory=ENV, algorithm="mindagger"):
+def build(tmp_path, env_factory=ENV, algorithm="mindagger", **kwargs):
     schedule, write_filter = make_parts(*PARTS[algorithm])
     dataset = make_dataset(tmp_path, SIZE, write_filter=write_filter, capacity=20_000, seed=0)
     policy = MixturePolicy(PixelMeanNet(), schedule, seed=1)
-    return AgentNodes(env_factory, policy, dataset, num_nodes=2, seed=3), dataset
+    return AgentNodes(env_factory, policy, dataset, num_nodes=2, seed=3, **kwargs), dataset
 
 
 def worker_environment(pid):
@@ -60,10 +60,11 @@ def newest_version(dataset):
 def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
     torch.manual_seed(0)
     user_set = "LP_NUM_THREADS" in os.environ
-    nodes, dataset = build(tmp_path, algorithm="dagger")
+    nodes, dataset = build(tmp_path, algorithm="dagger", worker_nice=3)
     try:
         nodes.start()
         nodes.wait_until(lambda: len(dataset) >= 40, timeout=60)
+        niceness = [os.getpriority(os.PRIO_PROCESS, proc.pid) for proc in nodes.collector.procs]
         for _ in range(3):
             nodes.update_policy_weights_()
         # runs begun after the pushes act with (and are stamped by) the new weights
@@ -74,6 +75,7 @@ def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
     finally:
         nodes.shutdown()
     assert not any(proc.is_alive() for proc in nodes.collector.procs)
+    assert niceness == [os.getpriority(os.PRIO_PROCESS, 0) + 3] * 2  # they yield to the learner
     cap = os.environ.get("LP_NUM_THREADS", "1")  # a value the user set is kept
     assert all(f"LP_NUM_THREADS={cap}" in environment for environment in environments)
     assert ("LP_NUM_THREADS" in os.environ) == user_set  # the parent's environment is restored
