@@ -212,7 +212,7 @@ class FrameReplay:
         os.replace(tmp, self.directory / "index.pt")
 
     def _reopen(self) -> None:
-        state = torch.load(self.directory / "index.pt", weights_only=False)
+        state = torch.load(self.directory / "index.pt", weights_only=True)  # tensors, plain data
         if state["capacity"] != self.capacity or tuple(state["frame_shape"]) != self.frame_shape:
             raise ValueError(f"the replay memory in {self.directory} holds "
                              f"{state['capacity']} frames of {tuple(state['frame_shape'])}; "
