@@ -63,11 +63,13 @@ def child_environment(threads: int):
 
     Spawned workers inherit the parent's environment at start-up, before they import anything:
     Mesa reads ``LP_NUM_THREADS`` when it loads, which happens while a worker unpickles its env
-    factory, too early for :class:`WorkerInit`. Variables the user set are kept.
+    factory, too early for :class:`WorkerInit`. ``threads`` caps torch/BLAS; llvmpipe gets
+    ``LP_NUM_THREADS=0`` (no rasteriser thread: see :mod:`envs.gl`). Variables the user set are
+    kept.
     """
     added = [name for name in GL_THREAD_VARIABLES if name not in os.environ]
-    for name in added:
-        os.environ[name] = str(int(threads))
+    for name in added:  # llvmpipe rasterises in the worker's own thread (see envs.gl)
+        os.environ[name] = "0" if name == "LP_NUM_THREADS" else str(int(threads))
     try:
         yield
     finally:

@@ -75,7 +75,8 @@ class AgentNodes:
         frames_per_batch: env steps a worker takes between two looks at its control pipe (a
             smaller value makes pause/shutdown more responsive; runs span several chunks).
         max_steps_per_run: cut a run after this many steps (``None``: the env's own limit).
-        worker_threads: renderer/BLAS threads per worker (``LP_NUM_THREADS`` etc.).
+        worker_threads: torch/BLAS threads per worker (``OMP_NUM_THREADS`` etc.); the renderer
+            draws in the worker's own thread (``LP_NUM_THREADS=0`` unless the user set it).
         worker_nice: CPU niceness added to each worker process: above 0, the workers yield
             the CPU to the learner (nice 0) when something else (an evaluation) wants it too.
         watchdog_interval: seconds between two health checks of the workers.

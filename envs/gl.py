@@ -7,6 +7,10 @@ through the environment.
 
 Rules: a ``MUJOCO_GL`` set by the user is honoured as it is; otherwise EGL is tried, then OSMesa.
 Shadows and multisampling are turned off in the worlds themselves (they cost ~60x in software GL).
+Mesa's llvmpipe rasterises in the rendering thread itself (``LP_NUM_THREADS=0``) unless the user
+set ``LP_NUM_THREADS``: at our view sizes, handing each small frame to a rasteriser thread costs
+more than it saves (48x64 view, one process: 270-295 env steps/s with one rasteriser thread,
+400-435 with none, identical pixels), and that thread competes with the learner for a core.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ def select_backend() -> str:
                            f"installed: {FIX}.")
     if libraries:
         os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
+    os.environ.setdefault("LP_NUM_THREADS", "0")  # read when Mesa loads: before any context
     return chosen
 
 

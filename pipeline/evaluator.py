@@ -61,7 +61,7 @@ class Evaluator:
     finished ``(tag, metrics)`` pairs, ``wait()`` blocks for the in-flight one. A failure in
     the process (while building or evaluating), or its death, is raised by ``poll``/``wait``
     as :class:`EvaluationError`; a dead process is started again by the next ``submit``.
-    The process dies with this one (``die_with_parent``), uses ``threads`` torch/renderer
+    The process dies with this one (``die_with_parent``), uses ``threads`` torch
     threads and ``os.nice(nice)``. Use as a context manager, or call :meth:`close`.
     """
 

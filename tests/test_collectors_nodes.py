@@ -76,7 +76,8 @@ def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
         nodes.shutdown()
     assert not any(proc.is_alive() for proc in nodes.collector.procs)
     assert niceness == [os.getpriority(os.PRIO_PROCESS, 0) + 3] * 2  # they yield to the learner
-    cap = os.environ.get("LP_NUM_THREADS", "1")  # a value the user set is kept
+    cap = os.environ.get("LP_NUM_THREADS", "0")  # a value the user set is kept; else no
+    # rasteriser thread beside the worker's own (envs.gl)
     assert all(f"LP_NUM_THREADS={cap}" in environment for environment in environments)
     assert ("LP_NUM_THREADS" in os.environ) == user_set  # the parent's environment is restored
     assert set(stored["node_id"].tolist()) == {0, 1}
