@@ -213,6 +213,11 @@ class AgentNodes:
         self._version += 1
 
     @property
+    def collecting(self) -> bool:
+        """Whether the nodes still run (false after :meth:`shutdown`)."""
+        return not self._closed
+
+    @property
     def policy_version(self) -> int:
         """Number of weight pushes so far: the version nodes stamp once they have the weights.
 
@@ -257,12 +262,23 @@ class AgentNodes:
         self.policy.schedule.load_state_dict(state_dict["schedule"])
 
     # -- failures -------------------------------------------------------------------------
-    def check(self) -> None:
-        """Raise the first node failure seen (:class:`AgentNodeError`), if any."""
+    def check(self, learner_updates: int | None = None) -> None:
+        """Raise the first node failure seen (:class:`AgentNodeError`), if any.
+
+        ``learner_updates`` is for the nodes of the reproducible mode
+        (:class:`collectors.sync_nodes.SyncAgentNodes`), which take their turns there; free-running
+        nodes ignore it."""
         if self._failure is None and not self._closed:
             self._poll()
         if self._failure is not None:
             raise self._failure
+
+    def wait(self) -> None:
+        """Give the nodes a moment to write (the learner has too few states to sample)."""
+        self.check()
+        if self._closed:
+            raise RuntimeError("the nodes were shut down before the dataset could be sampled")
+        time.sleep(0.1)
 
     def _watch(self, interval: float) -> None:
         while not self._stop.wait(interval):

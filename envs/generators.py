@@ -13,6 +13,7 @@ suite files are the source of truth (tests load them, never regenerate them).
 from __future__ import annotations
 
 import argparse
+import functools
 
 import labmaze
 import numpy as np
@@ -98,7 +99,11 @@ SUITE_SEEDS = {
     "course-train": [(course, 1000 + i) for i in range(20)],
     "course-train-200": [(course, 20000 + i) for i in range(200)],
     "course-test": [(course, 5000 + i) for i in range(10)],
+    "course-test-100": [(course, 50_000 + i) for i in range(100)],
     "labmaze-static": [(labmaze_layout, 1)],
+    "labmaze-test-20": [(functools.partial(labmaze_layout, height=15 + 2 * (i % 3),
+                                           width=15 + 2 * (i % 3), max_rooms=4), 60_000 + i)
+                        for i in range(20)],
 }
 
 

@@ -12,8 +12,9 @@ File format (``envs/suites/<name>.txt``)::
 A layout block runs from its ``===`` line to the next one. Without a ``demo:`` line the
 shortest hazard-free path is used. Suites shipped: ``course-train`` (20 layouts, seed 000's
 training set size), ``course-train-200`` (200 more courses from the same generator, for
-training that must generalise), ``course-test`` (10, never used for training) and
-``labmaze-static`` (1).
+training that must generalise), ``course-test`` (10, never used for training: seed 000's size),
+``course-test-100`` (100 held-out courses, large enough to tell methods apart),
+``labmaze-static`` (1) and ``labmaze-test-20`` (20 held-out labmaze layouts, 15x15 to 19x19).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from pathlib import Path
 from envs.layout import Layout, parse_layout
 
 SUITE_DIR = Path(__file__).with_name("suites")
-SUITES = ("course-train", "course-train-200", "course-test", "labmaze-static")
+SUITES = ("course-train", "course-train-200", "course-test", "course-test-100",
+          "labmaze-static", "labmaze-test-20")
 
 
 def suite_path(name: str) -> Path:

@@ -28,3 +28,29 @@ def mirror_half(batch: TensorDictBase, generator: torch.Generator | None = None,
     batch.set(pixels_key, torch.where(flip.view(-1, 1, 1, 1), pixels.flip(2), pixels))
     batch.set(label_key, torch.where(flip, MIRRORED_ACTION.to(labels.device)[labels], labels))
     return batch
+
+
+def random_shift(batch: TensorDictBase, pad: int, generator: torch.Generator | None = None, *,
+                 pixels_key: str = "pixels") -> TensorDictBase:
+    """Shift each view of ``batch`` in place by its own random offset of up to ``pad`` pixels
+    in each direction, repeating the border (DrQ's pad-and-crop, with replicate padding).
+
+    The learner sees each stored state many times (a few thousand updates per minute on a
+    dataset of ~10^4 states); small shifts keep it from memorising exact pixel positions, which
+    held-out courses do not repeat. Labels are unchanged: a shift of a few pixels does not change
+    which way pi_t turns. ``pad=0`` returns ``batch`` untouched.
+    """
+    if pad <= 0:
+        return batch
+    pixels = batch.get(pixels_key)
+    if pixels.dim() != 4 or pixels.shape[-1] not in (1, 3):
+        raise ValueError(f"random_shift needs channels-last pixels (B, H, W, C); got shape "
+                         f"{tuple(pixels.shape)} under {pixels_key!r}")
+    b, h, w, c = pixels.shape
+    dy, dx = torch.randint(-pad, pad + 1, (2, b), generator=generator).unbind(0)
+    rows = (torch.arange(h) + dy[:, None]).clamp_(0, h - 1)  # clamped: the border repeats
+    cols = (torch.arange(w) + dx[:, None]).clamp_(0, w - 1)
+    flat = torch.arange(b)[:, None, None] * (h * w) + rows[:, :, None] * w + cols[:, None, :]
+    shifted = pixels.reshape(b * h * w, c).index_select(0, flat.reshape(-1).to(pixels.device))
+    batch.set(pixels_key, shifted.reshape(b, h, w, c))
+    return batch

@@ -30,6 +30,7 @@ def validate(config) -> None:
         if config.algo in algos:
             _check_leaf(key, config.get(key), f.metadata)
     _check_budget(config)
+    _check_reproducible(config)
     _check_world(config)
     _check_nodes(config)
     _check_family(config)
@@ -64,6 +65,16 @@ def _check_budget(config) -> None:
         raise ConfigError("no budget: set budget.minutes, budget.learner_updates or "
                           + ("budget.agent_runs" if config.family == "imitation"
                              else "budget.frames") + " above 0")
+
+
+def _check_reproducible(config) -> None:
+    """The reproducible mode cannot end or evaluate by the clock: wall time differs per run."""
+    if not config.deterministic:
+        return
+    if config.budget.minutes:
+        _fail("budget.minutes", config.budget.minutes, "deterministic=true ends by count, not "
+              "by the clock: set minutes=0 and learner_updates=N (or "
+              + ("agent_runs" if config.family == "imitation" else "frames") + "=N)")
 
 
 def suite_size(name: str, key: str) -> int:

@@ -69,6 +69,8 @@ class Harness:
         torch.manual_seed(cfg.seed)
         torch.set_num_threads(cfg.optim.threads)
         self.device = resolve_device(cfg.device)
+        if cfg.deterministic:  # CPU kernels are; cuDNN must be told
+            torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
         self.counters = {"learner_updates": 0, "wall_seconds": 0.0, "evaluations": 0,
                          "weight_pushes": 0, "frames": 0, "agent_runs": 0,
                          "frames_to_50pct": math.nan, "updates_to_50pct": math.nan}
@@ -159,9 +161,11 @@ class Harness:
                          "optimiser": optimiser, "state": state, "columns": columns,
                          "train_keys": tuple(train_keys)}
         self._spec = evaluation_spec(self.config)
-        self._evaluator = Evaluator(self._spec, nice=self.config.eval.nice)
+        self._evaluator = None if self.config.deterministic else Evaluator(
+            self._spec, nice=self.config.eval.nice)
         self._progress = Progress(self, enabled=self.config.log.progress)
         self._session_start = self._last_eval = time.monotonic()
+        self._last_eval_updates = self.counters["learner_updates"]
         self.last_row: dict = {}
         self._logged_at = self.counters["learner_updates"]
         self._start_logger()
@@ -177,7 +181,8 @@ class Harness:
                     self._final_evaluation()
             finally:
                 nodes.shutdown()
-                self._evaluator.close()
+                if self._evaluator is not None:
+                    self._evaluator.close()
                 self.checkpoint()
 
     def step(self, train: dict | None = None) -> None:
@@ -188,9 +193,9 @@ class Harness:
             if self.counters["learner_updates"] - self._logged_at >= self.config.log.every_updates:
                 self._logged_at = self.counters["learner_updates"]
                 self._log_train()
-        for tag, metrics in self._evaluator.poll():
+        for tag, metrics in self._evaluator.poll() if self._evaluator is not None else ():
             self._write_row(tag, metrics)
-        if time.monotonic() - self._last_eval >= 60 * self.config.eval.every_minutes:
+        if self._evaluation_due():
             self._submit_evaluation()
         self._progress.update(self._session["nodes"], self.last_row)
 
@@ -198,6 +203,15 @@ class Harness:
         self.counters["weight_pushes"] += 1
 
     # -- evaluation -----------------------------------------------------------------------------
+    def _evaluation_due(self) -> bool:
+        """Every ``eval.every_updates`` learner updates when set (always in the reproducible
+        mode, where 0 means the final evaluation only), else every ``eval.every_minutes``."""
+        e = self.config.eval
+        if e.every_updates or self.config.deterministic:
+            done = self.counters["learner_updates"] - self._last_eval_updates
+            return bool(e.every_updates) and done >= e.every_updates
+        return time.monotonic() - self._last_eval >= 60 * e.every_minutes
+
     def _next_evaluation(self) -> tuple[dict, object]:
         """The tag (counters and family columns of this moment) and video path of the next
         evaluation; counts it and checkpoints the weights it evaluates."""
@@ -208,28 +222,35 @@ class Harness:
                "wall_seconds": round(self.elapsed(), 1), **self._session["columns"]()}
         self.counters["evaluations"] = index + 1
         self._last_eval = self._submitted = time.monotonic()
+        self._last_eval_updates = self.counters["learner_updates"]
         self.checkpoint()
         return tag, video
 
     def _submit_evaluation(self) -> bool:
         """Start an evaluation in the evaluation process; False (skipped, not queued) while
-        the previous one is still running."""
+        the previous one is still running. The reproducible mode evaluates in line."""
+        if self._evaluator is None:
+            self._evaluate_here()
+            return True
         if self._evaluator.busy:
             return False
         weights = self._session["policy"].state_dict()
         tag, video = self._next_evaluation()
         return self._evaluator.submit(weights, tag, video)
 
-    def _final_evaluation(self) -> None:
-        """After the budget: the in-flight evaluation, then the final one in this process
-        (nothing is left to train, so nothing waits for it)."""
+    def _evaluate_here(self) -> None:
         from pipeline.evaluation import evaluate_policy
 
-        if self._evaluator.busy:
-            self._write_row(*self._evaluator.wait())
         weights = self._session["policy"].state_dict()
         tag, video = self._next_evaluation()
         self._write_row(tag, evaluate_policy(self._spec, weights, video_path=video))
+
+    def _final_evaluation(self) -> None:
+        """After the budget: the in-flight evaluation, then the final one in this process
+        (nothing is left to train, so nothing waits for it)."""
+        if self._evaluator is not None and self._evaluator.busy:
+            self._write_row(*self._evaluator.wait())
+        self._evaluate_here()
 
     def _write_row(self, tag: dict, metrics: dict) -> None:
         c = self.counters
@@ -245,6 +266,9 @@ class Harness:
                **{k: float(v) for k, v in metrics.items()}}
         if self.config.family == "imitation":
             row.pop("frames_to_50pct")
+        if self.config.deterministic:  # the clock differs between two runs of one seed
+            for key in CLOCK_COLUMNS:
+                row.pop(key, None)
         figures.write_metrics_row(self.run.metrics_csv, row)
         self._log_row(row)
         figures.draw_family_figures(self.run.path, self.config.family)
@@ -290,5 +314,7 @@ def evaluation_spec(cfg):
                     seed=cfg.seed + EVAL_SEED, exploration=factory.exploration())
 
 
+#: Columns of a metrics row read off the clock (left out by the reproducible mode).
+CLOCK_COLUMNS = ("wall_seconds", "eval_seconds", "frames_per_second")
 #: Evaluation episodes are seeded from here (+ run seed), apart from the nodes' seeds.
 EVAL_SEED = 10_000

@@ -7,21 +7,21 @@ order of :func:`train`:
 
 1. build: network, optimiser, NLL loss, dataset (reopened on resume), mixture policy, nodes;
 2. until the budget is spent: check the nodes, one learner update on a dataset sample (cosine
-   learning rate), push the weights every ``optim.updates_per_push`` updates, ``h.step``;
+   learning rate), push the weights every ``optim.updates_per_push`` updates, ``h.step``; after
+   ``nodes.collect_fraction`` of the budget the nodes stop and the learner trains on the
+   aggregated dataset alone;
 3. the harness ends the session: final evaluation, node shutdown, checkpoint.
 """
 
 from __future__ import annotations
 
-import time
-
 import torch
 
-from collectors import make_agent_nodes, make_dataset
+from collectors import make_dataset
 from collectors.dataset import save_dataset
 from losses import NLLLoss, make_seed000_policy
 from pipeline import parts
-from pipeline.augment import mirror_half
+from pipeline.augment import mirror_half, random_shift
 from pipeline.checks import observed_size
 from pipeline.harness import Harness
 from pipeline.rundir import RunDir
@@ -41,9 +41,7 @@ def train(run: RunDir) -> dict:
                            capacity=cfg.replay.capacity, seed=cfg.seed)
     acting = h.acting_copy(net)
     policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(acting)
-    nodes = make_agent_nodes(parts.world_factory(cfg), policy, dataset,
-                             num_nodes=cfg.nodes.count, seed=cfg.seed + h.counters["evaluations"],
-                             worker_nice=cfg.nodes.nice)
+    nodes = parts.agent_nodes(cfg, policy, dataset, seed=cfg.seed + h.counters["evaluations"])
     augment_rng = torch.Generator().manual_seed(cfg.seed)
 
     def state() -> dict:
@@ -58,10 +56,13 @@ def train(run: RunDir) -> dict:
     with h.session(nodes, policy, net, optimiser, state=state, columns=columns,
                    train_keys=("loss_nll", "accuracy", "lr")):
         while not h.done():
-            nodes.check()
+            if (nodes.collecting and h.budget_fraction() >= cfg.nodes.collect_fraction
+                    and len(dataset) >= cfg.replay.min_size):
+                nodes.shutdown()  # the rest of the budget trains on the aggregated dataset
+            nodes.check(h.counters["learner_updates"])  # reproducible mode: the nodes' turn
             h.counters["agent_runs"] = int(schedule.runs.sum())
             if len(dataset) < cfg.replay.min_size:
-                time.sleep(0.1)
+                nodes.wait()
                 h.step()
                 continue
             # -- the learner update ----------------------------------------------------------
@@ -69,13 +70,14 @@ def train(run: RunDir) -> dict:
             batch = dataset.sample(cfg.optim.batch_size).to(h.device)
             if cfg.net.mirror:
                 mirror_half(batch, augment_rng)
+            random_shift(batch, cfg.net.shift, augment_rng)
             out = loss(batch)
             lr = h.apply_learning_rate(optimiser)
             optimiser.zero_grad(set_to_none=True)
             out["loss_nll"].backward()
             optimiser.step()
             h.counters["learner_updates"] += 1
-            if h.counters["learner_updates"] % cfg.optim.updates_per_push == 0:
+            if h.counters["learner_updates"] % cfg.optim.updates_per_push == 0 and nodes.collecting:
                 h.sync(acting, net)
                 nodes.update_policy_weights_()
                 h.pushed()

@@ -82,6 +82,12 @@ class Nodes:
     nice: int = _opt(5, "CPU niceness of the node processes (0-19): while an evaluation runs, "
                      "the nodes share their CPU with it and the learner keeps its own",
                      lo=0, hi=19)
+    collect_fraction: float = _opt(0.8, "share of the budget the nodes collect for; after it "
+                                   "the learner trains on the aggregated dataset alone",
+                                   algos=IMITATION, lo=0, hi=1, lo_open=True)
+    updates_per_turn: int = _opt(5, "deterministic=true: learner updates per turn of the nodes "
+                                 "(32 env steps of each; free-running, one node takes 32 "
+                                 "steps in about 5 updates)", algos=IMITATION, lo=1)
     no_reversal: bool = _opt(True, "the network never turns left right after turning right (or "
                              "the reverse), in the nodes and in evaluation: it removes two-step "
                              "left/right cycles (pi_t does it in 3 of 3,840 steps)",
@@ -113,6 +119,8 @@ class Net:
                           lo=0, hi=1, hi_open=True)
     mirror: bool = _opt(True, "mirror half of each batch left-right, swapping the turn labels "
                         "(the worlds are mirror-symmetric)", algos=IMITATION)
+    shift: int = _opt(0, "shift each view of a batch by up to this many pixels (border "
+                      "repeated; 0 = off)", algos=IMITATION, lo=0, hi=8)
 
 
 @dataclass
@@ -196,6 +204,8 @@ class Eval:
     """Held-out evaluation, in its own process on the weights of the moment."""
 
     every_minutes: float = _opt(2.5, "minutes between two evaluations", lo=0, lo_open=True)
+    every_updates: int = _opt(0, "learner updates between two evaluations instead (0: by "
+                              "minutes); deterministic=true evaluates on this count only", lo=0)
     layouts: int = _opt(0, "evaluate on the first N test layouts (0 = all)", lo=0)
     episodes: int = _opt(1, "seeded episodes per layout", lo=1)
     greedy: bool = _opt(False, "argmax actions; false samples the policy with a fixed seed",
@@ -232,6 +242,10 @@ class Config:
     seed: int = _opt(0, "run seed: nodes, sampling, network initialisation, evaluation")
     device: str = _opt("auto", "learner device: auto (cuda when available), cpu or cuda",
                        choices=("auto", "cpu", "cuda"))
+    deterministic: bool = _opt(False, "reproducible mode: the nodes take turns in the learner's "
+                               "process (TorchRL's synchronous Collector) at fixed update "
+                               "counts, evaluations run in line, rows hold no clock columns; "
+                               "one seed gives identical datasets and metrics.csv")
     budget: Budget = field(default_factory=Budget)
     world: World = field(default_factory=World)
     nodes: Nodes = field(default_factory=Nodes)
@@ -269,7 +283,7 @@ class Config:
 
 #: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
 RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
-             "eval.every_minutes", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
+             "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
              "nodes.nice", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.textures", "eval.layouts", "eval.episodes",

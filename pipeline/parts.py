@@ -76,6 +76,33 @@ def world_factory(cfg, suite: str | None = None) -> WorldFactory:
                         transforms)
 
 
+# -- agent nodes ------------------------------------------------------------------------------
+def agent_nodes(cfg, policy, dataset, seed: int):
+    """The imitation nodes writing into ``dataset``: free-running worker processes, or with
+    ``deterministic=true`` the same nodes taking turns in this process."""
+    from collectors import AgentNodes
+    from collectors.sync_nodes import SyncAgentNodes
+
+    common = (world_factory(cfg), policy, dataset)
+    if cfg.deterministic:
+        return SyncAgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed,
+                              updates_per_turn=cfg.nodes.updates_per_turn)
+    return AgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed, worker_nice=cfg.nodes.nice)
+
+
+def rl_nodes(cfg, policy, seed: int, run_dir):
+    """The reinforcement-learning nodes (batches back to the learner), free-running or, with
+    ``deterministic=true``, taking turns in this process."""
+    from collectors.rl_nodes import RLNodes
+    from collectors.sync_nodes import SyncRLNodes
+
+    options = {"num_nodes": cfg.nodes.count, "seed": seed, "run_dir": run_dir,
+               "frames_per_batch": cfg.nodes.frames_per_batch}
+    if cfg.deterministic:
+        return SyncRLNodes(world_factory(cfg), policy, **options)
+    return RLNodes(world_factory(cfg), policy, worker_nice=cfg.nodes.nice, **options)
+
+
 # -- networks ---------------------------------------------------------------------------------
 def network_spec(cfg) -> tuple[str, dict]:
     """(kind, options) that rebuild the learner's network with :func:`build_network`."""

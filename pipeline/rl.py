@@ -18,7 +18,6 @@ import time
 
 import torch
 
-from collectors.rl_nodes import RLNodes
 from pipeline import parts
 from pipeline.algorithms import algorithm
 from pipeline.harness import Harness
@@ -37,9 +36,8 @@ def train(run: RunDir) -> dict:
     acting = h.acting_copy(learner.network)
     policy = parts.PolicyFactory(cfg, "nodes").wrap(acting)
     learner.attach(policy)
-    nodes = RLNodes(parts.world_factory(cfg), policy, num_nodes=cfg.nodes.count,
-                    seed=cfg.seed + 1000 * h.counters["evaluations"], run_dir=run.path,
-                    frames_per_batch=cfg.nodes.frames_per_batch, worker_nice=cfg.nodes.nice)
+    nodes = parts.rl_nodes(cfg, policy, seed=cfg.seed + 1000 * h.counters["evaluations"],
+                           run_dir=run.path)
     episodes = EpisodeLog(run.path / "episodes.csv")
     lags, rate = [], {"frames": h.counters["frames"], "time": time.monotonic()}
 

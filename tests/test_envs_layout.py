@@ -61,17 +61,27 @@ def test_recorded_demo_is_kept():
 
 
 @pytest.mark.parametrize("suite, count", [("course-train", 20), ("course-train-200", 200),
-                                          ("course-test", 10), ("labmaze-static", 1)])
+                                          ("course-test", 10), ("course-test-100", 100),
+                                          ("labmaze-static", 1), ("labmaze-test-20", 20)])
 def test_shipped_suites(suite, count):
     layouts = load_suite(suite)
     assert len(layouts) == count
     assert len({lay.text() for lay in layouts}) == count
 
 
-def test_train_and_test_courses_are_disjoint():
-    train = {lay.text() for name in ("course-train", "course-train-200")
-             for lay in load_suite(name)}
-    assert not train & {lay.text() for lay in load_suite("course-test")}
+@pytest.mark.parametrize("test_suite, train_suites", [
+    ("course-test", ("course-train", "course-train-200")),
+    ("course-test-100", ("course-train", "course-train-200")),
+    ("labmaze-test-20", ("labmaze-static",))])
+def test_held_out_suites_share_no_grid_with_training(test_suite, train_suites):
+    train = {lay.text() for name in train_suites for lay in load_suite(name)}
+    assert not train & {lay.text() for lay in load_suite(test_suite)}  # grids, not names
+
+
+def test_labmaze_test_layouts_are_at_least_15_by_15():
+    shapes = [lay.shape for lay in load_suite("labmaze-test-20")]
+    assert min(h for h, _ in shapes) >= 15 and min(w for _, w in shapes) >= 15
+    assert len(set(shapes)) > 1  # sizes vary (15, 17, 19)
 
 
 def test_suite_round_trip_keeps_demos():

@@ -1,4 +1,4 @@
-"""Mirror augmentation: the batch transform, and the world symmetry it relies on."""
+"""Batch augmentation: the mirror and its world symmetry, the random shift."""
 
 import math
 
@@ -11,7 +11,7 @@ from envs.experts import TURN_THRESHOLD, CellPolicy
 from envs.layout import parse_layout
 from envs.maze import Maze
 from envs.world import Capacity
-from pipeline.augment import MIRRORED_ACTION, mirror_half
+from pipeline.augment import MIRRORED_ACTION, mirror_half, random_shift
 
 COURSE = parse_layout("**********\n*S..*.~..*\n*...=.~..*\n*...*.=.G*\n*...*.~..*\n**********")
 
@@ -34,6 +34,32 @@ def test_mirror_half_flips_views_and_swaps_turns():
     assert torch.equal(batch["expert_action"][flipped], MIRRORED_ACTION[labels[flipped]])
     assert torch.equal(batch["pixels"][~flipped], pixels[~flipped])
     assert torch.equal(batch["expert_action"][~flipped], labels[~flipped])
+
+
+def reference_shift(view, dy, dx):
+    """``view`` (H, W, C) shifted by (dy, dx) with the border repeated, the slow way."""
+    h, w = view.shape[:2]
+    rows = [min(max(r + dy, 0), h - 1) for r in range(h)]
+    cols = [min(max(c + dx, 0), w - 1) for c in range(w)]
+    return view[rows][:, cols]
+
+
+def test_random_shift_moves_each_view_by_its_own_offset_and_keeps_labels():
+    gen = torch.Generator().manual_seed(0)
+    pixels = torch.randint(0, 256, (64, 6, 8, 3), dtype=torch.uint8, generator=gen)
+    labels = torch.randint(0, 4, (64,), generator=gen)
+    batch = TensorDict({"pixels": pixels.clone(), "expert_action": labels.clone()}, [64])
+    random_shift(batch, 2, torch.Generator().manual_seed(1))
+    offsets = []
+    for view, out in zip(pixels, batch["pixels"]):
+        found = [(dy, dx) for dy in range(-2, 3) for dx in range(-2, 3)
+                 if torch.equal(reference_shift(view, dy, dx), out)]
+        assert found, "a view is not a shift of at most 2 pixels of its input"
+        offsets.append(found[0])
+    assert len(set(offsets)) > 10  # offsets differ across the batch
+    assert torch.equal(batch["expert_action"], labels)
+    untouched = TensorDict({"pixels": pixels.clone()}, [64])
+    assert torch.equal(random_shift(untouched, 0)["pixels"], pixels)
 
 
 def test_mirror_half_rejects_channels_first_pixels():

@@ -2,7 +2,7 @@
 
 ``metrics.csv`` is a wide CSV, one row per evaluation, written only through
 :func:`write_metrics_row`. Columns used here: ``agent_runs``, ``dataset_size``,
-``learner_updates``, ``wall_seconds``, ``success``, ``distance``, ``accuracy``,
+``learner_updates``, ``success``, ``distance``, ``accuracy``,
 ``episode_length``, ``spl``; others are kept and ignored. A further evaluation of the same
 metric (e.g. random textures) goes in columns named ``<metric>_<suffix>`` (``success_random``,
 ``distance_random``, ...): each becomes its own curve, with a legend.
@@ -24,7 +24,7 @@ import numpy as np
 from pipeline.reporting.plot import Series, canvas, draw_panel, save_png, text
 
 #: Columns every training run's metrics.csv holds.
-REQUIRED = ("agent_runs", "dataset_size", "learner_updates", "wall_seconds", "success",
+REQUIRED = ("agent_runs", "dataset_size", "learner_updates", "success",
             "distance", "accuracy", "episode_length", "spl")
 #: The figure panels, top to bottom: (metric, title, y-axis label, fixed y limits).
 PANELS = (("success", "Success rate", "success", (0.0, 1.0)),
