@@ -252,3 +252,20 @@ def _check_size(image_size) -> tuple[int, int]:
     if len(size) != 2 or min(size) < 1:
         raise ValueError(f"image_size must be (H, W) with positive sides, got {image_size}.")
     return size
+
+
+def label_shares(buffer: ReplayBuffer) -> dict[str, float]:
+    """Share of each of pi_t's labels among the stored states: ``{"label_forward": ...}``
+    (names from :data:`envs.actions.ACTION_NAMES`, spaces as ``_``; NaN while empty).
+
+    Reads only the label column (the storage's memory-mapped columns are sliced, not loaded).
+    """
+    from envs.actions import ACTION_NAMES
+
+    n = len(buffer)
+    names = [f"label_{name.replace(' ', '_')}" for name in ACTION_NAMES]
+    if n == 0:
+        return dict.fromkeys(names, float("nan"))
+    labels = buffer.storage.get(slice(0, n)).get(LABEL_KEY).reshape(-1)
+    counts = torch.bincount(labels.to(torch.int64), minlength=len(names))[:len(names)]
+    return {name: float(c) / n for name, c in zip(names, counts.tolist())}

@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 
 from collectors import make_dataset
-from collectors.dataset import save_dataset
+from collectors.dataset import label_shares, save_dataset
 from losses import NLLLoss, make_seed000_policy
 from pipeline import parts
 from pipeline.augment import mirror_half, random_shift
@@ -51,7 +51,19 @@ def train(run: RunDir) -> dict:
     def columns() -> dict:
         stats = nodes.stats()
         return {"agent_runs": h.counters["agent_runs"], "dataset_size": stats["dataset_size"],
-                "states_seen": sum(stats["states_seen"] or [0])}
+                "states_seen": sum(stats["states_seen"] or [0]), **label_shares(dataset),
+                **keep_rates(stats)}
+
+    last = {"seen": [0] * cfg.nodes.count, "kept": [0] * cfg.nodes.count}
+
+    def keep_rates(stats) -> dict:
+        """Per node, the share of the states seen since the last row that the dataset kept
+        (MinDagger: the disagreement rate; NaN for a node that saw none)."""
+        seen, kept = stats["states_seen"] or last["seen"], stats["states_kept"] or last["kept"]
+        rates = {f"keep_rate_node{i}": (k - pk) / (s - ps) if s > ps else float("nan")
+                 for i, (s, k, ps, pk) in enumerate(zip(seen, kept, last["seen"], last["kept"]))}
+        last.update(seen=list(seen), kept=list(kept))
+        return rates
 
     with h.session(nodes, policy, net, optimiser, state=state, columns=columns,
                    train_keys=("loss_nll", "accuracy", "lr")):

@@ -2,6 +2,8 @@
 
 import hashlib
 
+import numpy as np
+
 import pytest
 from test_pipeline_train import tiny_config
 
@@ -56,3 +58,18 @@ def test_nodes_stop_collecting_after_their_share_of_the_budget(tmp_path):
     assert seen[0] < seen[1]  # collecting during the first half of the budget
     assert seen[2] == seen[3] == seen[-1]  # after update 12 the dataset stays as it is
     assert m["learner_updates"][-1] == 24  # ...and the learner trains on it to the end
+
+
+def test_rows_say_what_the_dataset_holds(tmp_path):
+    from pipeline.reporting.figures import read_metrics
+
+    path = reproduce(tmp_path, "mindagger", "held", nodes="2", updates_per_turn="2",
+                     time_limit="2")
+    m = read_metrics(path / "metrics.csv")
+    shares = [m[f"label_{n}"] for n in ("forward", "reverse", "turn_left", "turn_right")]
+    assert abs(sum(s[-1] for s in shares) - 1.0) < 1e-9  # the labels of every stored state
+    for node in (0, 1):  # MinDagger keeps the states where learner and pi_t disagree
+        rates = m[f"keep_rate_node{node}"]
+        rates = rates[~np.isnan(rates)]  # NaN: the node saw nothing since the previous row
+        assert len(rates) and ((rates >= 0) & (rates <= 1)).all() and (rates > 0).any()
+    assert (path / "figures" / "figure-dataset.png").stat().st_size > 0

@@ -152,8 +152,9 @@ def _from_zero(metrics: dict, metric: str) -> tuple[float, float]:
 def draw_run_figures(metrics_csv, out_dir=None, title: str = "") -> list[Path]:
     """Redraw a run's figures from its metrics.csv into ``out_dir`` (default: its folder).
 
-    Writes ``figure-runs.png`` (vs agent runs, seed 000 Figures 5/6) and ``figure-states.png``
-    (vs states in the dataset, Figure 8); returns their paths. ``title`` defaults to the
+    Writes ``figure-runs.png`` (vs agent runs, seed 000 Figures 5/6), ``figure-states.png``
+    (vs states in the dataset, Figure 8) and, when the rows hold the label shares,
+    ``figure-dataset.png`` (:func:`draw_dataset_figure`); returns their paths. ``title`` defaults to the
     run folder's name.
     """
     metrics_csv = Path(metrics_csv)
@@ -161,8 +162,33 @@ def draw_run_figures(metrics_csv, out_dir=None, title: str = "") -> list[Path]:
     metrics = read_metrics(metrics_csv)
     _need(metrics, REQUIRED, metrics_csv)
     name = title or metrics_csv.parent.name
-    return [draw_run_figure(metrics, out / file, x, f"{name}: held-out evaluation vs "
-                            f"{X_LABELS[x]}") for x, file in FIGURE_FILES.items()]
+    paths = [draw_run_figure(metrics, out / file, x, f"{name}: held-out evaluation vs "
+                             f"{X_LABELS[x]}") for x, file in FIGURE_FILES.items()]
+    if any(column.startswith("label_") for column in metrics):
+        paths.append(draw_dataset_figure(metrics, out / "figure-dataset.png",
+                                         title=f"{name}: the dataset vs agent runs"))
+    return paths
+
+
+#: Panels of the dataset figure: (column prefix, title, y-axis label).
+DATASET_PANELS = (("label", "Labels of pi_t among the stored states", "share"),
+                  ("keep_rate", "States kept per node since the previous evaluation",
+                   "kept / seen"))
+
+
+def draw_dataset_figure(metrics: dict, out_png, x: str = "agent_runs", title: str = "") -> Path:
+    """What the dataset holds: the share of each label and each node's keep rate (MinDagger:
+    its disagreement rate) against ``x`` — seed 000's claim that MinDagger keeps the hard
+    states, made visible."""
+    _need(metrics, [x], out_png)
+    image = canvas(WIDTH, HEADER + PANEL_HEIGHT * len(DATASET_PANELS))
+    text(image, title or f"The dataset vs {X_LABELS[x]}", (WIDTH / 2, 24), scale=0.6,
+         anchor="centre", thickness=2)
+    for i, (prefix, name, ylabel) in enumerate(DATASET_PANELS):
+        draw_panel(image, (0, HEADER + i * PANEL_HEIGHT, WIDTH, PANEL_HEIGHT),
+                   curves(metrics, prefix, x), title=name, xlabel=X_LABELS[x], ylabel=ylabel,
+                   ylim=(0.0, 1.0))
+    return save_png(out_png, image)
 
 
 def draw_comparison(runs: dict, out_png, x: str = "dataset_size", metric: str = "success",
