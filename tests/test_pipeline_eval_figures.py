@@ -128,15 +128,17 @@ def test_comparison_table_reports_each_runs_final_row(tmp_path):
     a, b, empty = tmp_path / "a.csv", tmp_path / "b.csv", tmp_path / "empty.csv"
     write_metrics_row(a, row(4, 100, 0.2))
     write_metrics_row(a, row(8, 150, 0.9))
-    write_metrics_row(b, row(8, 900, 0.5, extra=1.0))
+    write_metrics_row(b, row(8, 900, 0.5, extra=1.0, success_lo=0.237, success_hi=0.763,
+                             episodes=10))
     empty.write_text(",".join(REQUIRED) + "\n")
     table = comparison_table({"mindagger": a, "dagger": b, "bc": empty})
     assert table.splitlines() == [
-        "| algorithm | success | distance (m) | accuracy | states collected | agent runs |",
-        "|---|---:|---:|---:|---:|---:|",
-        "| mindagger | 90.0 % | 1.00 | 86.0 % | 150 | 8 |",
-        "| dagger | 50.0 % | 5.00 | 70.0 % | 900 | 8 |",
-        "| bc | n/a | n/a | n/a | n/a | n/a |",
+        "| algorithm | success | 95 % interval (episodes) | distance (m) | accuracy | "
+        "states collected | agent runs |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+        "| mindagger | 90.0 % | n/a | 1.00 | 86.0 % | 150 | 8 |",
+        "| dagger | 50.0 % | 24–76 % (10) | 5.00 | 70.0 % | 900 | 8 |",
+        "| bc | n/a | n/a | n/a | n/a | n/a | n/a |",
     ]
 
 

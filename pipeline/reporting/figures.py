@@ -227,20 +227,30 @@ def _fmt(value: float, kind: str) -> str:
 
 
 def comparison_table(runs: dict) -> str:
-    """Markdown table: each algorithm's final success, distance, accuracy and states collected.
+    """Markdown table: each algorithm's final success with its Wilson 95 % interval and episode
+    count, distance, accuracy and states collected.
 
     ``runs`` maps a name to the path of its metrics.csv; "final" is the last row (the end of
     the run's budget). A run without rows shows ``n/a``.
     """
-    lines = ["| algorithm | success | distance (m) | accuracy | states collected | agent runs |",
-             "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| algorithm | success | 95 % interval (episodes) | distance (m) | accuracy | "
+             "states collected | agent runs |", "|---|---:|---:|---:|---:|---:|---:|"]
     for name, path in runs.items():
         m = read_metrics(path)
-        cells = [_fmt(_final(m, "success"), "rate"), _fmt(_final(m, "distance"), "metres"),
+        cells = [_fmt(_final(m, "success"), "rate"), _interval(m),
+                 _fmt(_final(m, "distance"), "metres"),
                  _fmt(_final(m, "accuracy"), "rate"), _fmt(_final(m, "dataset_size"), "count"),
                  _fmt(_final(m, "agent_runs"), "count")]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _interval(metrics: dict) -> str:
+    """The final row's Wilson 95 % interval of success and its episode count, or n/a."""
+    lo, hi, n = (_final(metrics, c) for c in ("success_lo", "success_hi", "episodes"))
+    if not all(math.isfinite(v) for v in (lo, hi, n)):
+        return "n/a"
+    return f"{100 * lo:.0f}–{100 * hi:.0f} % ({int(n)})"
 
 
 # -- reinforcement learning ----------------------------------------------------------------
