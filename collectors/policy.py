@@ -101,6 +101,13 @@ class MixturePolicy(TensorDictModuleBase):
         self._generator: torch.Generator | None = None
         self._run: tuple[int, float, int] | None = None  # (t, α, acting version)
 
+    def node_copy(self) -> "MixturePolicy":
+        """A policy for one more node in this process: the same learner and schedule, its own
+        run state (acting copy, draws, last action), as a worker process's copy has."""
+        node = copy.copy(self)
+        node._acting, node._generator, node._run, node._last_action = _Hidden(), None, None, None
+        return node
+
     # -- run bookkeeping ----------------------------------------------------------------
     @property
     def current_alpha(self) -> float | None:

@@ -21,7 +21,6 @@ version, which the next runs are stamped with.
 
 from __future__ import annotations
 
-import copy
 from typing import Iterator
 
 import torch
@@ -141,11 +140,7 @@ class SyncAgentNodes(_Turns, AgentNodes):
 
     @staticmethod
     def _node_policy(policy):
-        """Each node its own run state (acting copy, draws, last action), one learner."""
-        node = copy.copy(policy)
-        node._acting, node._generator, node._run = type(policy._acting)(), None, None
-        node._last_action = None
-        return node
+        return policy.node_copy()  # its own run state, the one learner
 
     def turn(self) -> None:
         """Every node takes ``frames_per_batch`` steps; finished runs go into the dataset."""
@@ -164,9 +159,6 @@ class SyncAgentNodes(_Turns, AgentNodes):
         if self._closed:
             raise RuntimeError("the nodes were shut down before the dataset could be sampled")
         self.turn()
-
-    def stats(self) -> dict:
-        return AgentNodes.stats(self)
 
     def shutdown(self, save: bool = True) -> None:
         closed = self._closed
