@@ -33,10 +33,14 @@ RUN ?=
 eval: $(STAMP)
 	$(PY) -m pipeline eval RUN=$(RUN) $(ARGS)
 
-# Five imitation presets under one budget: MINUTES each (default 10).
+# Variants of a family, each on every seed, MINUTES per run (default 10), final evaluation on a
+# large held-out suite: make compare MINUTES=10 SEEDS=0,1,2 ALGOS=mindagger,dagger [FAMILY=rl]
 MINUTES ?= 10
+SEEDS ?= 0
+FAMILY ?= imitation
+ALGOS ?=
 compare: $(STAMP)
-	$(PY) -m pipeline compare minutes=$(MINUTES) $(ARGS)
+	$(PY) -m pipeline compare minutes=$(MINUTES) seeds=$(SEEDS) family=$(FAMILY) $(if $(ALGOS),algos=$(ALGOS)) $(ARGS)
 
 show: $(STAMP)
 	$(PY) -m envs.show $(LAYOUT)

@@ -16,6 +16,7 @@ from envs.actions import NUM_ACTIONS, describe
 from envs.layout import GOAL, HAZARDS, Layout, parse_layout
 from envs.maze import Maze
 from envs.suites import load_suite
+from envs.textures import MODES as TEXTURE_MODES
 from envs.world import CELL, Capacity, Motion
 
 FAMILIES = {"course": "course-train", "labmaze": "labmaze-static"}
@@ -41,8 +42,9 @@ class NavConfig:
     depth: bool = True
     """Also return metric depth from the same render pass."""
     textures: str = "static"
-    """'static' (fixed wall/floor textures) or 'random' (re-drawn every episode from pools of
-    at least 30 wall and 30 floor textures: seed 000's random block types)."""
+    """'static' (fixed wall/floor textures), 'random' (re-drawn every episode from the training
+    split of the pools, 29 wall and 30 floor textures: seed 000's random block types) or
+    'heldout' (re-drawn from the other 9 wall and 10 floor textures, never drawn by 'random')."""
     expert: str = "demo"
     """Which expert fills ``expert_action``: 'demo' (pi_t, follows the layout's single
     demonstration) or 'geodesic' (shortest path to the goal). Both are always observed too."""
@@ -75,7 +77,7 @@ class NavConfig:
     def __post_init__(self):
         if self.family not in FAMILIES:
             raise ValueError(f"family={self.family!r} is unknown; use one of {sorted(FAMILIES)}")
-        for name, allowed in (("textures", ("static", "random")), ("expert", ("demo", "geodesic"))):
+        for name, allowed in (("textures", TEXTURE_MODES), ("expert", ("demo", "geodesic"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is unknown; use one of {allowed}")
         h, w = self.image_size = tuple(int(v) for v in self.image_size)

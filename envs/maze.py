@@ -25,7 +25,8 @@ class Maze:
 
     Args:
         capacity: pool sizes (see :class:`envs.world.Capacity`).
-        texture_mode: ``"static"`` (two fixed textures) or ``"random"`` (the full pools).
+        texture_mode: ``"static"`` (two fixed textures), ``"random"`` (the training split of
+            the pools) or ``"heldout"`` (the held-out split; see :mod:`envs.textures`).
         image_size: (height, width) of the egocentric camera.
         motion: agent dynamics.
         fovy: vertical field of view of the egocentric camera, degrees.
@@ -33,12 +34,7 @@ class Maze:
 
     def __init__(self, capacity: Capacity, texture_mode: str = "static",
                  image_size=(120, 160), motion: Motion = Motion(), fovy: float = 70.0):
-        if texture_mode not in ("static", "random"):
-            raise ValueError(f"textures={texture_mode!r} is unknown; use 'static' or 'random'")
-        if texture_mode == "random":
-            self.wall_textures, self.floor_textures = textures.pool("wall"), textures.pool("floor")
-        else:
-            self.wall_textures, self.floor_textures = (textures.STATIC_WALL,), (textures.STATIC_FLOOR,)
+        self.wall_textures, self.floor_textures = textures.for_mode(texture_mode)
         self.capacity, self.motion = capacity, motion
         self.physics = build_physics(capacity, self.wall_textures, self.floor_textures,
                                      image_size, motion, fovy)

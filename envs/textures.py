@@ -1,5 +1,11 @@
 """Wall and floor texture pools: labmaze's styles plus generated MuJoCo builtin textures.
 
+Each pool is split once, by position, into textures for training and textures held out:
+every ``HELDOUT_EVERY``-th texture of a pool (labmaze styles and generated ones alike) is
+never drawn by ``textures='random'`` and is what ``textures='heldout'`` draws, so a network
+can be evaluated on wall and floor textures it has never seen. A world compiles only the
+textures of its own split, so the other split is not even in its model.
+
 Every texture of a pool is compiled into the model once; choosing a texture for an episode is
 then a change of a material's texture id (no recompile, no re-upload). Textures whose names
 say red are left out of the pools so that the red goal block stays the only red thing.
@@ -19,6 +25,10 @@ STYLES = ("style_01", "style_02", "style_03", "style_04", "style_05")
 #: Side, in pixels, labmaze's 1024x1024 textures are reduced to (the egocentric view is small).
 TEXTURE_SIZE = 128
 _EXCLUDED = ("red", "cerise")
+#: Every this-many-th texture of a pool (1-based: the 4th, 8th, ...) is held out from training.
+HELDOUT_EVERY = 4
+#: Texture modes of a world: fixed textures, the training split, the held-out split.
+MODES = ("static", "random", "heldout")
 
 
 @dataclass(frozen=True)
@@ -83,6 +93,24 @@ def pool(kind: str) -> tuple[TextureSpec, ...]:
     if kind not in ("wall", "floor"):
         raise ValueError(f"texture kind {kind!r} is unknown; use 'wall' or 'floor'")
     return tuple(_labmaze(kind) + _generated(kind, 14, seed=7 if kind == "wall" else 11))
+
+
+def split(kind: str, part: str) -> tuple[TextureSpec, ...]:
+    """The textures of ``pool(kind)`` that ``part`` ('random': training, 'heldout') draws from;
+    the two parts are disjoint and together make the pool."""
+    if part not in ("random", "heldout"):
+        raise ValueError(f"texture split {part!r} is unknown; use 'random' or 'heldout'")
+    held = [(i + 1) % HELDOUT_EVERY == 0 for i in range(len(pool(kind)))]
+    return tuple(spec for spec, out in zip(pool(kind), held) if out == (part == "heldout"))
+
+
+def for_mode(mode: str) -> tuple[tuple[TextureSpec, ...], tuple[TextureSpec, ...]]:
+    """(wall textures, floor textures) a world of texture mode ``mode`` draws from."""
+    if mode not in MODES:
+        raise ValueError(f"textures={mode!r} is unknown; use one of {', '.join(MODES)}")
+    if mode == "static":
+        return (STATIC_WALL,), (STATIC_FLOOR,)
+    return split("wall", mode), split("floor", mode)
 
 
 def add_texture(asset, spec: TextureSpec):

@@ -18,12 +18,12 @@ import sys
 import time
 from pathlib import Path
 
-from pipeline.algorithms import ALGORITHMS, IMITATION
+from pipeline.algorithms import ALGORITHMS
 from pipeline.errors import ConfigError
 from pipeline.config import help_text, make_config, parse_overrides
 
 #: Short names ``pipeline eval`` takes for its options.
-EVAL_ALIASES = {"suite": "world.test_suite", "textures": "world.textures",
+EVAL_ALIASES = {"suite": "world.test_suite", "textures": "world.test_textures",
                 "episodes": "eval.episodes", "layouts": "eval.layouts", "greedy": "eval.greedy"}
 
 
@@ -50,10 +50,13 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
                                   "layouts=, greedy=, seed=, video=true|PATH.mp4"))
     evaluate.add_argument("options", nargs="*", help="RUN=<dir> and key=value options")
     evaluate.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    compare = sub.add_parser("compare", help="train every imitation algorithm under one budget "
-                             "and write a comparison table and figure",
-                             epilog="options (key=value): as for train")
-    compare.add_argument("options", nargs="*", help="key=value options, e.g. minutes=10")
+    compare = sub.add_parser("compare", help="train variants of a family on several seeds under "
+                             "one budget, evaluate each on a large held-out suite, write a table "
+                             "with 95 %% intervals and a figure with bands",
+                             epilog="family=imitation|rl, algos=a,b (imitation: its algorithms; "
+                             "rl: ppo, ppo-no-depth, a3c, a3c-no-depth), seeds=0,1,2, level=0.5; "
+                             "other options (key=value) as for train, given to every run")
+    compare.add_argument("options", nargs="*", help="key=value options, e.g. minutes=10 seeds=0,1")
     return parser
 
 
@@ -65,11 +68,10 @@ def main(argv=None) -> int:
         if args.command == "eval":
             return _eval(overrides, args.json)
         if args.command == "compare":
-            for algo in IMITATION:  # every preset checked before any training
-                make_config(algo, overrides)
-            from pipeline.compare import compare
+            from pipeline.compare import compare, compare_options
 
-            print(f"comparison: {compare(overrides)}", file=sys.stderr)
+            options = compare_options(overrides)  # every run is checked before any trains
+            print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
             return 0
         run = _open_run(args, overrides)
     except ConfigError as err:
@@ -91,9 +93,8 @@ def _open_run(args, overrides):
 
 
 def _eval(overrides: dict, as_json: bool) -> int:
-    from pipeline.evaluation import evaluate_policy
-    from pipeline.harness import evaluation_spec
     from pipeline.rundir import RunDir
+    from pipeline.trained import evaluate_run
 
     run_dir = overrides.pop("RUN", "") or overrides.pop("run", "")
     if not run_dir:
@@ -101,16 +102,8 @@ def _eval(overrides: dict, as_json: bool) -> int:
     video = overrides.pop("video", "false")
     options = {EVAL_ALIASES.get(k, k): v for k, v in overrides.items()}
     run = RunDir.read(run_dir, options)
-    payload = run.load_policy()
     path = _video_path(run, video)
-    from pipeline import parts
-
-    network = parts.build_network(payload["network"], payload["network_options"])
-    network.load_state_dict(payload["state_dict"])
-    weights = parts.PolicyFactory(run.config, "eval").wrap(network).state_dict()
-    metrics = evaluate_policy(evaluation_spec(run.config), weights, video_path=path)
-    metrics = {"run": str(run.path), "suite": run.config.world.test_suite,
-               "textures": run.config.world.textures, **metrics}
+    metrics = evaluate_run(run, video_path=path)
     print(json.dumps(metrics) if as_json else _report(metrics, path))
     return 0
 

@@ -54,3 +54,32 @@ def random_shift(batch: TensorDictBase, pad: int, generator: torch.Generator | N
     shifted = pixels.reshape(b * h * w, c).index_select(0, flat.reshape(-1).to(pixels.device))
     batch.set(pixels_key, shifted.reshape(b, h, w, c))
     return batch
+
+
+def colour_jitter(batch: TensorDictBase, strength: float,
+                  generator: torch.Generator | None = None, *,
+                  pixels_key: str = "pixels") -> TensorDictBase:
+    """Change each view of ``batch`` in place by its own random brightness, contrast and
+    per-channel gain (each a factor in ``[1 - strength, 1 + strength]``; the channel gains in
+    half that range, so a red goal stays the reddest thing), rounded back to ``uint8``.
+
+    With random textures every episode paints walls and floors anew; the network must read
+    geometry (edges, the floor's boundary, the goal) and not the colours of the few hundred
+    textures it happened to be trained on. ``strength=0`` returns ``batch`` untouched.
+    """
+    if strength <= 0:
+        return batch
+    pixels = batch.get(pixels_key)
+    if pixels.dim() != 4 or pixels.shape[-1] not in (1, 3):
+        raise ValueError(f"colour_jitter needs channels-last pixels (B, H, W, C); got shape "
+                         f"{tuple(pixels.shape)} under {pixels_key!r}")
+    b, c = pixels.shape[0], pixels.shape[-1]
+    factors = 1.0 + strength * (2.0 * torch.rand(3, b, generator=generator) - 1.0)
+    brightness, contrast = factors[0].view(b, 1, 1, 1), factors[1].view(b, 1, 1, 1)
+    gains = 1.0 + 0.5 * strength * (2.0 * torch.rand(b, 1, 1, c, generator=generator) - 1.0)
+    x = pixels.float()
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    x = ((x - mean) * contrast + mean) * brightness * gains.to(x.device)
+    out = x.round_().clamp_(0, 255)
+    batch.set(pixels_key, out.to(pixels.dtype) if not pixels.dtype.is_floating_point else out)
+    return batch

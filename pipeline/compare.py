@@ -1,38 +1,239 @@
-"""``make compare``: the five imitation presets under one budget and seed, one table, one figure.
+"""``make compare``: variants of a family trained on several seeds under one budget, each seed's
+policy driven on a large held-out suite, summarised with 95 % intervals.
 
-Each preset trains in ``<runs_dir>/compare-<time>/<algo>/`` with the same options; then
-``comparison.md`` (final success, distance, accuracy, states collected per preset) and
-``comparison.png`` (success vs states collected) are written beside them -- the project's own
-version of seed 000's comparison.
+``compare(overrides, family=..., algos=..., seeds=...)`` trains every (variant, seed) in
+``<runs_dir>/compare-<time>/<variant>-seed<k>/`` with the same options, then evaluates each
+run's ``policy.pt`` on the family's final suite (imitation: ``course-test-100``, one episode a
+course; RL: ``labmaze-test-20``, five episodes a layout) and writes beside them:
+
+* ``comparison.md``: per variant, the mean final success over seeds with its t-interval, the
+  pooled episodes with their Wilson interval, states collected (imitation) or frames (RL) with
+  their t-interval, the x at which in-training success first reached ``level`` and, for
+  imitation, each variant's states as a ratio of DAgger's (geometric means, with interval);
+* ``comparison.json``: every seed's figures;
+* ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
+  seeds with its 95 % band.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import time
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from pipeline.algorithms import IMITATION
+from pipeline.algorithms import AC, IMITATION
 from pipeline.config import make_config
-from pipeline.reporting import figures
+from pipeline.errors import ConfigError
+from pipeline.reporting import seeds as stats
 from pipeline.rundir import RunDir
-from pipeline.families import train
 
 
-def compare(overrides: dict, algos=IMITATION) -> Path:
-    """Train every preset of ``algos`` with ``overrides``; return the comparison folder."""
-    configs = {algo: make_config(algo, overrides) for algo in algos}  # all checked up front
-    first = configs[algos[0]]
+@dataclass(frozen=True)
+class Variant:
+    """One line of a comparison: an algorithm and the options that make it this variant."""
+
+    name: str
+    algo: str
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Family:
+    variants: tuple
+    """Every variant the family can compare (``algos=`` picks among their names)."""
+    final_suite: str
+    final_episodes: int
+    x: str
+    """The x of the success curves and of the 'first reached' column: a metrics.csv column."""
+    overrides: dict = field(default_factory=dict)
+    """Options every run of the family gets (before the user's)."""
+
+
+FAMILIES = {
+    "imitation": Family(tuple(Variant(a, a) for a in IMITATION), "course-test-100", 1,
+                        "dataset_size"),
+    # Seed 003's question is how fast PPO learns to navigate with and without the depth
+    # losses: the runs train and are evaluated on the same 20 larger layouts, random spawns.
+    "rl": Family((Variant("ppo", "ppo"), Variant("ppo-no-depth", "ppo", {"loss.depth_coef": 0}),
+                  Variant("a3c", "a3c"), Variant("a3c-no-depth", "a3c", {"loss.depth_coef": 0})),
+                 "labmaze-test-20", 5, "frames",
+                 {"world.train_suite": "labmaze-test-20", "world.test_suite": "labmaze-test-20",
+                  "eval.episodes": 1}),
+}
+DEFAULT_ALGOS = {"imitation": IMITATION, "rl": ("ppo", "ppo-no-depth")}
+assert all(v.algo in IMITATION + AC for f in FAMILIES.values() for v in f.variants)
+
+
+def parse_list(text: str, what: str, convert=str) -> tuple:
+    items = [item.strip() for item in str(text).split(",") if item.strip()]
+    try:
+        values = tuple(convert(item) for item in items)
+    except ValueError:
+        raise ConfigError(f"{what}={text!r}: give a comma-separated list, e.g. "
+                          f"{what}={'0,1,2' if convert is int else 'mindagger,dagger'}") from None
+    if not values or len(set(values)) != len(values):
+        raise ConfigError(f"{what}={text!r}: give one or more distinct values, comma-separated")
+    return values
+
+
+def compare_options(overrides: dict) -> dict:
+    """Take the comparison's own keys (``family``, ``algos``, ``seeds``, ``level``,
+    ``final_layouts``) out of
+    ``overrides``; what is left are training options for every run."""
+    out = {"family": overrides.pop("family", "imitation") or "imitation"}
+    if algos := overrides.pop("algos", ""):
+        out["algos"] = parse_list(algos, "algos")
+    out["seeds"] = parse_list(overrides.pop("seeds", "0") or "0", "seeds", int)
+    if "final_layouts" in overrides:
+        value = str(overrides.pop("final_layouts"))
+        if not value.isdigit():
+            raise ConfigError(f"final_layouts={value!r}: give a count (0 = every layout)")
+        out["final_layouts"] = int(value)
+    if "level" in overrides:
+        try:
+            out["level"] = float(overrides.pop("level"))
+        except ValueError:
+            raise ConfigError("level must be a success rate between 0 and 1, e.g. level=0.5") \
+                from None
+        if not 0 < out["level"] <= 1:
+            raise ConfigError(f"level={out['level']} must be in (0, 1], e.g. level=0.5")
+    return out
+
+
+def plan(family: str = "imitation", algos=None, seeds=(0,)) -> tuple[Family, list[Variant]]:
+    """The family and the variants ``algos`` names (default: the family's usual ones)."""
+    if family not in FAMILIES:
+        raise ConfigError(f"family={family!r} is unknown; use one of {', '.join(FAMILIES)}")
+    fam = FAMILIES[family]
+    known = {v.name: v for v in fam.variants}
+    names = tuple(algos) if algos else DEFAULT_ALGOS[family]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ConfigError(f"algos: {', '.join(unknown)} not in family {family!r}; use some of "
+                          f"{', '.join(known)}")
+    if not seeds:
+        raise ConfigError("seeds is empty; give one or more, e.g. seeds=0,1,2")
+    return fam, [known[n] for n in names]
+
+
+def compare(overrides: dict, family: str = "imitation", algos=None, seeds=(0,),
+            level: float = 0.5, final_layouts: int = 0) -> Path:
+    """Train and evaluate every (variant, seed); return the comparison folder.
+    ``final_layouts`` > 0 drives only that many layouts of the final suite (quick checks)."""
+    fam, variants = plan(family, algos, seeds)
+    configs = {(v.name, s): make_config(v.algo, {**fam.overrides, **overrides, **v.overrides,
+                                                 "seed": s})
+               for s in seeds for v in variants}  # every option checked before any training;
+    # seed by seed, so a drift of the machine's speed over the hours touches every variant
+    first = next(iter(configs.values()))
     folder = Path(first.log.runs_dir) / (first.log.run_name
                                          or f"compare-{time.strftime('%Y%m%d-%H%M%S')}")
     runs = {}
-    for algo, config in configs.items():
-        config.log.runs_dir, config.log.run_name = str(folder), algo
-        run = RunDir.create(config)
-        train(run)
-        runs[algo] = run.metrics_csv
-    table = figures.comparison_table(runs)
-    (folder / "comparison.md").write_text(table + "\n")
-    figures.draw_comparison(runs, folder / "comparison.png", x="dataset_size",
-                            title="success vs states collected")
+    for (name, seed), config in configs.items():
+        config.log.runs_dir, config.log.run_name = str(folder), f"{name}-seed{seed}"
+        runs[(name, seed)] = _train_and_evaluate(config, fam, final_layouts)
+    return write_summary(folder, fam, variants, seeds, runs, level)
+
+
+def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
+    from pipeline.families import train
+    from pipeline.trained import evaluate_run
+
+    run = RunDir.create(config)
+    train(run)
+    final_file = run.path / "final-eval.json"
+    options = {"world.test_suite": fam.final_suite, "eval.episodes": fam.final_episodes,
+               "eval.layouts": final_layouts, "eval.video": False}
+    metrics = evaluate_run(RunDir.read(run.path, options))
+    final_file.write_text(json.dumps(metrics, indent=1) + "\n")
+    return {"path": str(run.path), "final": metrics}
+
+
+def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
+                  level: float = 0.5) -> Path:
+    """Write comparison.md, comparison.json and comparison.png from finished ``runs``
+    (``{(variant, seed): {"path": run dir, "final": its final-suite metrics}}``)."""
+    from pipeline.reporting import figures
+
+    summaries, curves = {}, {}
+    for v in variants:
+        summary, curves[v.name] = stats.VariantSummary(v.name), []
+        for seed in seeds:
+            run = runs[(v.name, seed)]
+            metrics = figures.read_metrics(Path(run["path"]) / "metrics.csv")
+            x, y = metrics.get(fam.x), metrics.get("success")
+            final = run["final"]
+            summary.results.append(stats.SeedResult(
+                seed=seed, successes=int(round(final["successes"])),
+                episodes=int(final["episodes"]),
+                states=float(x[-1]) if x is not None and len(x) else math.nan,
+                to_level=stats.first_reaching(x, y, level) if x is not None else math.nan))
+            if x is not None and y is not None:
+                curves[v.name].append((x, y))
+        summaries[v.name] = summary
+    table = comparison_table(summaries, fam, level, len(seeds))
+    (folder / "comparison.md").write_text(table)
+    (folder / "comparison.json").write_text(json.dumps(
+        {"family_x": fam.x, "final_suite": fam.final_suite, "level": level,
+         "variants": {n: [asdict(r) for r in s.results] for n, s in summaries.items()}},
+        indent=1) + "\n")
+    draw_bands(curves, folder / "comparison.png", fam.x, len(seeds))
     print(table)
     return folder
+
+
+def comparison_table(summaries: dict, fam: Family, level: float, n_seeds: int) -> str:
+    unit = "states" if fam.x == "dataset_size" else "frames"
+    head = (f"Final success on `{fam.final_suite}` ({fam.final_episodes} episode(s) per layout),"
+            f" {n_seeds} seed(s) per variant: mean over seeds with its t-interval, pooled episodes"
+            f" with their Wilson interval; {unit} at the end and where in-training success first"
+            f" reached {level:.0%} (seeds that reached it).\n\n")
+    ratio = "dagger" in summaries and unit == "states"
+    lines = [f"| variant | final success (seeds) | pooled episodes | {unit} collected | "
+             f"{unit} to {level:.0%} | reached |" + (" states ÷ DAgger's |" if ratio else ""),
+             "|---|---:|---:|---:|---:|---:|" + ("---:|" if ratio else "")]
+    for name, s in summaries.items():
+        k, n, lo, hi = s.pooled()
+        reached = s.reached()
+        cells = [stats.fmt_interval(*s.success(), scale=100) + " %",
+                 f"{k}/{n} ({100 * lo:.0f}–{100 * hi:.0f} %)" if n else "n/a",
+                 stats.fmt_interval(*s.states()),
+                 stats.fmt_interval(*stats.mean_interval(reached)),
+                 f"{len(reached)}/{len(s.results)}"]
+        if ratio:
+            share = stats.ratio_interval([r.states for r in s.results],
+                                         [r.states for r in summaries["dagger"].results])
+            cells.append(stats.fmt_interval(*share, scale=100, digits=1) + " %")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return head + "\n".join(lines) + "\n" + _verdict(summaries) + "\n"
+
+
+def _verdict(summaries: dict) -> str:
+    """Whether MinDagger's pooled success interval overlaps DAgger's (equal success measured)."""
+    if not {"mindagger", "dagger"} <= set(summaries):
+        return ""
+    (_, _, alo, ahi), (_, _, blo, bhi) = summaries["mindagger"].pooled(), summaries["dagger"].pooled()
+    if not all(map(math.isfinite, (alo, ahi, blo, bhi))):
+        return ""
+    if alo > bhi:
+        return "\nMinDagger's success interval lies above DAgger's.\n"
+    if ahi < blo:
+        return "\nMinDagger's success interval lies below DAgger's.\n"
+    return "\nMinDagger's and DAgger's success intervals overlap: no difference measured.\n"
+
+
+def draw_bands(curves: dict, out_png: Path, x: str, n_seeds: int) -> Path:
+    from pipeline.reporting.figures import WIDTH, X_LABELS
+    from pipeline.reporting.plot import Series, canvas, draw_panel, save_png
+
+    series = []
+    for name, runs in curves.items():
+        grid, mean, lo, hi = stats.banded(runs, log=True)
+        series.append(Series(name, grid, mean, lo.clip(0, 1), hi.clip(0, 1)))
+    image = canvas(WIDTH, 420)
+    draw_panel(image, (0, 0, WIDTH, 420), series, xlabel=X_LABELS[x], ylabel="success",
+               ylim=(0.0, 1.0), xlog=True, title=f"in-training success vs {X_LABELS[x]} (log): "
+               f"mean of {n_seeds} seed(s), 95 % band")
+    return save_png(out_png, image)

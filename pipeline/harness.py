@@ -309,7 +309,8 @@ def evaluation_spec(cfg):
 
     factory = parts.PolicyFactory(cfg, "eval")
     layouts = list(range(cfg.eval.layouts)) if cfg.eval.layouts else None
-    return EvalSpec(env_factory=parts.world_factory(cfg, cfg.world.test_suite),
+    world = parts.world_factory(cfg, cfg.world.test_suite, parts.test_textures(cfg))
+    return EvalSpec(env_factory=world,
                     policy_factory=factory, layouts=layouts, episodes=cfg.eval.episodes,
                     seed=cfg.seed + EVAL_SEED, exploration=factory.exploration())
 

@@ -21,7 +21,7 @@ from collectors import make_dataset
 from collectors.dataset import label_shares, save_dataset
 from losses import NLLLoss, make_seed000_policy
 from pipeline import parts
-from pipeline.augment import mirror_half, random_shift
+from pipeline.augment import colour_jitter, mirror_half, random_shift
 from pipeline.checks import observed_size
 from pipeline.harness import Harness
 from pipeline.rundir import RunDir
@@ -83,6 +83,7 @@ def train(run: RunDir) -> dict:
             if cfg.net.mirror:
                 mirror_half(batch, augment_rng)
             random_shift(batch, cfg.net.shift, augment_rng)
+            colour_jitter(batch, cfg.net.jitter, augment_rng)
             out = loss(batch)
             lr = h.apply_learning_rate(optimiser)
             optimiser.zero_grad(set_to_none=True)

@@ -49,8 +49,12 @@ class World:
                              "48,64 or 48x64)")
     crop_bottom: bool = _opt(True, "keep the bottom half of the view (seed 000: 60x160 of "
                              "120x160)")
-    textures: str = _opt("static", "wall/floor textures, training and evaluation",
-                         choices=("static", "random"))
+    textures: str = _opt("static", "wall/floor textures of the nodes: 'static', 'random' (drawn "
+                         "per episode from the training split of the pools) or 'heldout' (the "
+                         "other split)", choices=("static", "random", "heldout"))
+    test_textures: str = _opt("auto", "textures of the evaluation; 'auto': 'heldout' when "
+                              "textures=random (textures the nodes never drew), else textures",
+                              choices=("auto", "static", "random", "heldout"))
     train_suite: str = _opt("course-train-200", "layouts the nodes train on (a suite name or "
                             "a suite file ending in .txt)")
     test_suite: str = _opt("course-test", "held-out layouts of the evaluation (never trained on)")
@@ -121,6 +125,9 @@ class Net:
                         "(the worlds are mirror-symmetric)", algos=IMITATION)
     shift: int = _opt(0, "shift each view of a batch by up to this many pixels (border "
                       "repeated; 0 = off)", algos=IMITATION, lo=0, hi=8)
+    jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
+                         "batch, factors in [1 - jitter, 1 + jitter] (0 = off)",
+                         algos=IMITATION, lo=0, hi=1, hi_open=True)
 
 
 @dataclass
@@ -286,7 +293,7 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
              "nodes.nice", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
-EVAL_OVERRIDES = ("world.test_suite", "world.textures", "eval.layouts", "eval.episodes",
+EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "seed", "device")
 
 

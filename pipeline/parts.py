@@ -68,12 +68,23 @@ class WorldFactory:
         return env if self.transforms is None else env.append_transform(self.transforms())
 
 
-def world_factory(cfg, suite: str | None = None) -> WorldFactory:
-    """The training world (default) or the world of ``suite``, with the network's transforms."""
+def world_factory(cfg, suite: str | None = None, textures: str | None = None) -> WorldFactory:
+    """The training world (default) or the world of ``suite`` with ``textures``, with the
+    network's transforms."""
     kind, options = network_spec(cfg)
     transforms = NavTransforms(options) if kind == "nav-a3c-d1d2" else None
-    return WorldFactory(suite or cfg.world.train_suite, cfg.world.textures, env_options(cfg),
-                        transforms)
+    return WorldFactory(suite or cfg.world.train_suite, textures or cfg.world.textures,
+                        env_options(cfg), transforms)
+
+
+def test_textures(cfg) -> str:
+    """The textures the held-out evaluation drives: ``world.test_textures``, where 'auto' is
+    'heldout' for a run trained on random textures (textures its nodes never drew), else the
+    training textures."""
+    chosen = cfg.world.test_textures
+    if chosen != "auto":
+        return chosen
+    return "heldout" if cfg.world.textures == "random" else cfg.world.textures
 
 
 # -- agent nodes ------------------------------------------------------------------------------

@@ -99,3 +99,25 @@ def test_a_mirrored_view_shows_the_mirrored_maze():
     depth, mirror_depth = views
     assert np.abs(depth[:, ::-1] - mirror_depth).mean() < 0.05 * depth.mean()
     assert np.abs(depth - mirror_depth).mean() > 0.1 * depth.mean()
+
+
+def test_colour_jitter_changes_each_view_by_its_own_bounded_factors():
+    from pipeline.augment import colour_jitter
+
+    gen = torch.Generator().manual_seed(0)
+    pixels = torch.randint(40, 200, (64, 6, 8, 3), dtype=torch.uint8, generator=gen)
+    labels = torch.randint(0, 4, (64,), generator=gen)
+    batch = TensorDict({"pixels": pixels.clone(), "expert_action": labels.clone()}, [64])
+    colour_jitter(batch, 0.3, torch.Generator().manual_seed(1))
+    out = batch["pixels"]
+    assert out.dtype == torch.uint8 and torch.equal(batch["expert_action"], labels)
+    ratio = out.float().mean(dim=(1, 2, 3)) / pixels.float().mean(dim=(1, 2, 3))
+    # brightness x mean channel gain: within (0.7 * 0.85, 1.3 * 1.15) and different per view
+    assert ((ratio > 0.59) & (ratio < 1.5)).all() and ratio.std() > 0.05
+    untouched = TensorDict({"pixels": pixels.clone()}, [64])
+    assert torch.equal(colour_jitter(untouched, 0.0)["pixels"], pixels)
+    red = torch.zeros(1, 4, 4, 3, dtype=torch.uint8)
+    red[..., 0] = 200
+    jittered = colour_jitter(TensorDict({"pixels": red}, [1]), 0.4,
+                             torch.Generator().manual_seed(2))["pixels"].float()
+    assert (jittered[..., 0] > 2 * jittered[..., 1:].max()).all()  # red stays red

@@ -216,14 +216,59 @@ def _has_states(checkpoint: Path) -> bool:
         return False
 
 
-def test_compare_trains_every_imitation_algorithm_and_writes_table_and_figure(tmp_path):
-    from pipeline.compare import compare
+def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(tmp_path):
+    import json
+
+    from pipeline.compare import compare, compare_options
 
     overrides = {**COMMON, **FAMILY["imitation"], "runs_dir": str(tmp_path), "run_name": "cmp",
-                 "learner_updates": "5", "nodes": "1", "eval.video": "false"}
-    folder = compare(overrides)
+                 "learner_updates": "5", "nodes": "1", "eval.video": "false",
+                 "deterministic": "true",  # in this process: no workers to start, 4 quick runs
+                 "seeds": "0,1", "algos": "mindagger,dagger", "final_layouts": "2"}
+    options = compare_options(overrides)
+    assert options == {"family": "imitation", "algos": ("mindagger", "dagger"), "seeds": (0, 1),
+                       "final_layouts": 2}
+    folder = compare(overrides, **options)
     table = (folder / "comparison.md").read_text()
-    for algo in IMITATION:
+    summary = json.loads((folder / "comparison.json").read_text())
+    for algo in ("mindagger", "dagger"):
         assert f"| {algo} |" in table
-        assert (folder / algo / "metrics.csv").exists()
+        assert [r["seed"] for r in summary["variants"][algo]] == [0, 1]
+        for seed in (0, 1):
+            final = json.loads((folder / f"{algo}-seed{seed}" / "final-eval.json").read_text())
+            assert final["suite"] == "course-test-100" and final["episodes"] == 2
+            assert (folder / f"{algo}-seed{seed}" / "metrics.csv").exists()
+    assert "states ÷ DAgger's" in table and "/4 (" in table  # 2 seeds x 2 episodes pooled
     assert (folder / "comparison.png").stat().st_size > 1000
+
+
+def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(tmp_path):
+    import json
+
+    from pipeline.compare import compare, compare_options
+
+    overrides = {**COMMON, **FAMILY["ac"], "runs_dir": str(tmp_path), "run_name": "rl",
+                 "frames": "64", "eval.video": "false", "deterministic": "true",
+                 "family": "rl", "final_layouts": "1"}
+    folder = compare(overrides, **compare_options(overrides))
+    table = (folder / "comparison.md").read_text()
+    assert "| ppo |" in table and "| ppo-no-depth |" in table and "frames to 50%" in table
+    for name, depth in (("ppo", 1.0), ("ppo-no-depth", 0.0)):
+        config = json.loads((folder / f"{name}-seed0" / "config.json").read_text())
+        assert config["loss"]["depth_coef"] == depth
+        assert config["world"]["train_suite"] == "labmaze-test-20"
+        final = json.loads((folder / f"{name}-seed0" / "final-eval.json").read_text())
+        assert final["suite"] == "labmaze-test-20" and final["episodes"] == 5
+
+
+def test_compare_refuses_bad_lists_before_training(tmp_path):
+    from pipeline.compare import compare, compare_options
+    from pipeline.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="seeds='0,x'"):
+        compare_options({"seeds": "0,x"})
+    with pytest.raises(ConfigError, match="not in family 'imitation'"):
+        compare({"runs_dir": str(tmp_path)}, algos=("mindagger", "ppo"))
+    with pytest.raises(ConfigError, match="family='vision'"):
+        compare({"runs_dir": str(tmp_path)}, family="vision")
+    assert not any(tmp_path.iterdir())  # nothing was created

@@ -23,11 +23,14 @@ MARGIN_LEFT, MARGIN_BOTTOM, MARGIN_TOP, MARGIN_RIGHT = 78, 50, 30, 16
 
 @dataclass
 class Series:
-    """One curve: ``x`` and ``y`` (NaN points are skipped), a legend ``label``."""
+    """One curve: ``x`` and ``y`` (NaN points are skipped), a legend ``label``; with ``lo``
+    and ``hi`` (same length as ``x``) a translucent band is drawn between them."""
 
     label: str
     x: np.ndarray
     y: np.ndarray
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
 
 
 def canvas(width: int, height: int) -> np.ndarray:
@@ -100,24 +103,42 @@ def legend_width(series: list[Series], scale=0.45) -> int:
     return 44 + max(cv2.getTextSize(s.label, FONT, scale, 1)[0][0] for s in series)
 
 
+def log_ticks(lo: float, hi: float) -> list[float]:
+    """1, 2, 5 x 10^k ticks within [lo, hi] (lo > 0); only the decades when there are many."""
+    ticks = [m * 10.0 ** k for k in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+             for m in (1, 2, 5)]
+    inside = [t for t in ticks if lo <= t <= hi]
+    return inside if len(inside) <= 8 else [t for t in inside if math.log10(t) % 1 == 0]
+
+
 def draw_panel(image, box, series: list[Series], *, title: str, xlabel: str, ylabel: str,
-               ylim=None, xlim=None) -> None:
+               ylim=None, xlim=None, xlog: bool = False) -> None:
     """Draw a line chart into ``box`` = (left, top, width, height) of ``image``.
 
     Args:
         series: the curves; with more than one, a legend is drawn to the right of the plot.
         title, xlabel, ylabel: texts above, below and left of the plot area.
         ylim, xlim: fixed (low, high) axis limits; default: the data's range.
+        xlog: logarithmic x axis (points at x <= 0 are left out).
     """
     left, top, width, height = box
     x0, y0 = left + MARGIN_LEFT, top + MARGIN_TOP
     x1 = left + width - MARGIN_RIGHT - legend_width(series)
     y1 = top + height - MARGIN_BOTTOM
+    if xlog:
+        series = [Series(s.label, *_positive(s)) for s in series]
     xlo, xhi = _limits([s.x for s in series], xlim)
     ylo, yhi = _limits([s.y for s in series], ylim)
-    px = lambda v: x0 + (v - xlo) / (xhi - xlo) * (x1 - x0)
+    if xlog:
+        xlo, xhi = (max(xlo, 1e-9), max(xhi, 1e-9) * 1.05) if xhi > xlo else (xlo / 2, xlo * 2)
+        fx = lambda v: (np.log10(v) - math.log10(xlo)) / (math.log10(xhi) - math.log10(xlo))
+        xticks = log_ticks(xlo, xhi)
+    else:
+        fx = lambda v: (v - xlo) / (xhi - xlo)
+        xticks = [t for t in nice_ticks(xlo, xhi) if xlo <= t <= xhi]
+    px = lambda v: x0 + fx(v) * (x1 - x0)
     py = lambda v: y1 - (v - ylo) / (yhi - ylo) * (y1 - y0)
-    for v in (t for t in nice_ticks(xlo, xhi) if xlo <= t <= xhi):
+    for v in xticks:
         cv2.line(image, (int(px(v)), y0), (int(px(v)), y1), GRID, 1)
         text(image, tick_label(v), (px(v), y1 + 18), anchor="centre")
     for v in (t for t in nice_ticks(ylo, yhi) if ylo <= t <= yhi):
@@ -127,6 +148,9 @@ def draw_panel(image, box, series: list[Series], *, title: str, xlabel: str, yla
     text(image, title, ((x0 + x1) / 2, top + 20), scale=0.55, anchor="centre")
     text(image, xlabel, ((x0 + x1) / 2, y1 + 40), anchor="centre")
     vertical_text(image, ylabel, (left + 14, (y0 + y1) / 2))
+    for i, s in enumerate(series):
+        if s.lo is not None and s.hi is not None:
+            _band(image, s, PALETTE[i % len(PALETTE)], px, py)
     for i, s in enumerate(series):
         _curve(image, s, PALETTE[i % len(PALETTE)], px, py)
     if len(series) > 1:
@@ -140,8 +164,28 @@ def _curve(image, s: Series, colour, px, py) -> None:
     if len(points) > 1:
         line = np.round(points * 16).astype(np.int32).reshape(-1, 1, 2)
         cv2.polylines(image, [line], False, colour, 2, cv2.LINE_AA, shift=4)
-    for p in points:
+    for p in points if len(points) <= 40 else ():  # dense curves (a grid) go without markers
         cv2.circle(image, (int(round(p[0])), int(round(p[1]))), 3, colour, -1, cv2.LINE_AA)
+
+
+def _positive(s: Series):
+    """The series' arrays with the points at x <= 0 replaced by NaN (a log axis skips them)."""
+    x = np.asarray(s.x, float)
+    x = np.where(x > 0, x, np.nan)
+    return x, s.y, s.lo, s.hi
+
+
+def _band(image, s: Series, colour, px, py, alpha: float = 0.25) -> None:
+    x, lo, hi = (np.asarray(v, float) for v in (s.x, s.lo, s.hi))
+    keep = np.isfinite(x) & np.isfinite(lo) & np.isfinite(hi)
+    if keep.sum() < 2:
+        return
+    upper = np.stack([px(x[keep]), py(hi[keep])], axis=1)
+    lower = np.stack([px(x[keep]), py(lo[keep])], axis=1)[::-1]
+    polygon = np.round(np.concatenate([upper, lower]) * 16).astype(np.int32).reshape(-1, 1, 2)
+    layer = image.copy()
+    cv2.fillPoly(layer, [polygon], colour, cv2.LINE_AA, shift=4)
+    cv2.addWeighted(layer, alpha, image, 1 - alpha, 0, dst=image)
 
 
 def _legend(image, series: list[Series], origin) -> None:

@@ -1,0 +1,23 @@
+"""A trained run, evaluated again from its files: ``python -m pipeline eval`` and
+``make compare``'s final evaluation on a held-out suite both go through here."""
+
+from __future__ import annotations
+
+from pipeline import parts
+
+
+def evaluate_run(run, video_path=None) -> dict:
+    """Drive the ``policy.pt`` of ``run`` (a :class:`pipeline.rundir.RunDir` read with the
+    evaluation's options) on its config's test suite and textures; returns the evaluation's
+    metrics (:func:`pipeline.evaluation.evaluate_policy`) with ``run``, ``suite`` and
+    ``textures``."""
+    from pipeline.evaluation import evaluate_policy
+    from pipeline.harness import evaluation_spec
+
+    payload = run.load_policy()
+    network = parts.build_network(payload["network"], payload["network_options"])
+    network.load_state_dict(payload["state_dict"])
+    weights = parts.PolicyFactory(run.config, "eval").wrap(network).state_dict()
+    metrics = evaluate_policy(evaluation_spec(run.config), weights, video_path=video_path)
+    return {"run": str(run.path), "suite": run.config.world.test_suite,
+            "textures": parts.test_textures(run.config), **metrics}
