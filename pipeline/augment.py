@@ -16,14 +16,20 @@ from envs.actions import MIRRORED
 MIRRORED_ACTION = torch.tensor(MIRRORED)
 
 
+def _views(batch: TensorDictBase, key: str, who: str) -> torch.Tensor:
+    """The channels-last views (B, H, W, C) under ``key``, or a ValueError naming ``who``."""
+    pixels = batch.get(key)
+    if pixels.dim() != 4 or pixels.shape[-1] not in (1, 3):
+        raise ValueError(f"{who} needs channels-last pixels (B, H, W, C); got shape "
+                         f"{tuple(pixels.shape)} under {key!r}")
+    return pixels
+
+
 def mirror_half(batch: TensorDictBase, generator: torch.Generator | None = None, *,
                 pixels_key: str = "pixels", label_key: str = "expert_action") -> TensorDictBase:
     """Mirror a random half of ``batch`` in place: pixels (B, H, W, C) flipped along W and
     turn labels swapped. Returns ``batch``."""
-    pixels, labels = batch.get(pixels_key), batch.get(label_key)
-    if pixels.dim() != 4 or pixels.shape[-1] not in (1, 3):
-        raise ValueError(f"mirror_half needs channels-last pixels (B, H, W, C); got shape "
-                         f"{tuple(pixels.shape)} under {pixels_key!r}")
+    pixels, labels = _views(batch, pixels_key, "mirror_half"), batch.get(label_key)
     flip = torch.rand(pixels.shape[0], generator=generator) < 0.5
     batch.set(pixels_key, torch.where(flip.view(-1, 1, 1, 1), pixels.flip(2), pixels))
     batch.set(label_key, torch.where(flip, MIRRORED_ACTION.to(labels.device)[labels], labels))
@@ -42,10 +48,7 @@ def random_shift(batch: TensorDictBase, pad: int, generator: torch.Generator | N
     """
     if pad <= 0:
         return batch
-    pixels = batch.get(pixels_key)
-    if pixels.dim() != 4 or pixels.shape[-1] not in (1, 3):
-        raise ValueError(f"random_shift needs channels-last pixels (B, H, W, C); got shape "
-                         f"{tuple(pixels.shape)} under {pixels_key!r}")
+    pixels = _views(batch, pixels_key, "random_shift")
     b, h, w, c = pixels.shape
     dy, dx = torch.randint(-pad, pad + 1, (2, b), generator=generator).unbind(0)
     rows = (torch.arange(h) + dy[:, None]).clamp_(0, h - 1)  # clamped: the border repeats
@@ -69,10 +72,7 @@ def colour_jitter(batch: TensorDictBase, strength: float,
     """
     if strength <= 0:
         return batch
-    pixels = batch.get(pixels_key)
-    if pixels.dim() != 4 or pixels.shape[-1] not in (1, 3):
-        raise ValueError(f"colour_jitter needs channels-last pixels (B, H, W, C); got shape "
-                         f"{tuple(pixels.shape)} under {pixels_key!r}")
+    pixels = _views(batch, pixels_key, "colour_jitter")
     b, c = pixels.shape[0], pixels.shape[-1]
     factors = 1.0 + strength * (2.0 * torch.rand(3, b, generator=generator) - 1.0)
     brightness, contrast = factors[0].view(b, 1, 1, 1), factors[1].view(b, 1, 1, 1)

@@ -4,7 +4,7 @@ policy driven on a large held-out suite, summarised with 95 % intervals.
 ``compare(overrides, family=..., algos=..., seeds=...)`` trains every (variant, seed) in
 ``<runs_dir>/compare-<time>/<variant>-seed<k>/`` with the same options, then evaluates each
 run's ``policy.pt`` on the family's final suite (imitation: ``course-test-100``, one episode a
-course; RL: ``labmaze-test-20``, five episodes a layout) and writes beside them:
+course; RL: ``labmaze-test-20``, two seeded spawns a layout) and writes beside them:
 
 * ``comparison.md``: per variant, the mean final success over seeds with its t-interval, the
   pooled episodes with their Wilson interval, states collected (imitation) or frames (RL) with
@@ -58,7 +58,7 @@ FAMILIES = {
     # losses: the runs train and are evaluated on the same 20 larger layouts, random spawns.
     "rl": Family((Variant("ppo", "ppo"), Variant("ppo-no-depth", "ppo", {"loss.depth_coef": 0}),
                   Variant("a3c", "a3c"), Variant("a3c-no-depth", "a3c", {"loss.depth_coef": 0})),
-                 "labmaze-test-20", 5, "frames",
+                 "labmaze-test-20", 2, "frames",
                  {"world.train_suite": "labmaze-test-20", "world.test_suite": "labmaze-test-20",
                   "eval.episodes": 1}),
 }
@@ -202,7 +202,9 @@ def comparison_table(summaries: dict, fam: Family, level: float, n_seeds: int) -
                  stats.fmt_interval(*s.states()),
                  stats.fmt_interval(*stats.mean_interval(reached)),
                  f"{len(reached)}/{len(s.results)}"]
-        if ratio:
+        if ratio and name == "dagger":
+            cells.append("—")
+        elif ratio:
             share = stats.ratio_interval([r.states for r in s.results],
                                          [r.states for r in summaries["dagger"].results])
             cells.append(stats.fmt_interval(*share, scale=100, digits=1) + " %")

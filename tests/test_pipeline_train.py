@@ -258,7 +258,7 @@ def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(t
         assert config["loss"]["depth_coef"] == depth
         assert config["world"]["train_suite"] == "labmaze-test-20"
         final = json.loads((folder / f"{name}-seed0" / "final-eval.json").read_text())
-        assert final["suite"] == "labmaze-test-20" and final["episodes"] == 5
+        assert final["suite"] == "labmaze-test-20" and final["episodes"] == 2
 
 
 def test_compare_refuses_bad_lists_before_training(tmp_path):
