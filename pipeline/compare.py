@@ -197,7 +197,8 @@ def comparison_table(summaries: dict, fam: Family, level: float, n_seeds: int) -
     for name, s in summaries.items():
         k, n, lo, hi = s.pooled()
         reached = s.reached()
-        cells = [stats.fmt_interval(*s.success(), scale=100) + " %",
+        mean, low, high = s.success()  # a rate's t-interval is cut at 0 and 1
+        cells = [stats.fmt_interval(mean, max(low, 0.0), min(high, 1.0), scale=100) + " %",
                  f"{k}/{n} ({100 * lo:.0f}–{100 * hi:.0f} %)" if n else "n/a",
                  stats.fmt_interval(*s.states()),
                  stats.fmt_interval(*stats.mean_interval(reached)),
