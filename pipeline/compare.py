@@ -143,11 +143,10 @@ def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
 
     run = RunDir.create(config)
     train(run)
-    final_file = run.path / "final-eval.json"
     options = {"world.test_suite": fam.final_suite, "eval.episodes": fam.final_episodes,
                "eval.layouts": final_layouts, "eval.video": False}
     metrics = evaluate_run(RunDir.read(run.path, options))
-    final_file.write_text(json.dumps(metrics, indent=1) + "\n")
+    (run.path / "final-eval.json").write_text(json.dumps(metrics, indent=1) + "\n")
     return {"path": str(run.path), "final": metrics}
 
 

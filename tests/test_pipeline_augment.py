@@ -44,11 +44,17 @@ def reference_shift(view, dy, dx):
     return view[rows][:, cols]
 
 
-def test_random_shift_moves_each_view_by_its_own_offset_and_keeps_labels():
+def random_batch(low: int, high: int, size: int = 64):
+    """(pixels, labels, a batch holding copies of both): seeded uint8 views 6x8 in [low, high)."""
     gen = torch.Generator().manual_seed(0)
-    pixels = torch.randint(0, 256, (64, 6, 8, 3), dtype=torch.uint8, generator=gen)
-    labels = torch.randint(0, 4, (64,), generator=gen)
-    batch = TensorDict({"pixels": pixels.clone(), "expert_action": labels.clone()}, [64])
+    pixels = torch.randint(low, high, (size, 6, 8, 3), dtype=torch.uint8, generator=gen)
+    labels = torch.randint(0, 4, (size,), generator=gen)
+    batch = TensorDict({"pixels": pixels.clone(), "expert_action": labels.clone()}, [size])
+    return pixels, labels, batch
+
+
+def test_random_shift_moves_each_view_by_its_own_offset_and_keeps_labels():
+    pixels, labels, batch = random_batch(0, 256)
     random_shift(batch, 2, torch.Generator().manual_seed(1))
     offsets = []
     for view, out in zip(pixels, batch["pixels"]):
@@ -104,10 +110,7 @@ def test_a_mirrored_view_shows_the_mirrored_maze():
 def test_colour_jitter_changes_each_view_by_its_own_bounded_factors():
     from pipeline.augment import colour_jitter
 
-    gen = torch.Generator().manual_seed(0)
-    pixels = torch.randint(40, 200, (64, 6, 8, 3), dtype=torch.uint8, generator=gen)
-    labels = torch.randint(0, 4, (64,), generator=gen)
-    batch = TensorDict({"pixels": pixels.clone(), "expert_action": labels.clone()}, [64])
+    pixels, labels, batch = random_batch(40, 200)
     colour_jitter(batch, 0.3, torch.Generator().manual_seed(1))
     out = batch["pixels"]
     assert out.dtype == torch.uint8 and torch.equal(batch["expert_action"], labels)
