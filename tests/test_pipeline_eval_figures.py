@@ -10,7 +10,7 @@ from eval_factories import FixedLogits, LearnerMixture
 
 from pipeline.evaluation import EvalSpec, evaluate_policy
 from pipeline.parts import WorldFactory
-from pipeline.reporting.figures import (REQUIRED, comparison_table, draw_comparison, draw_run_figures,
+from pipeline.reporting.figures import (REQUIRED, draw_run_figures,
                               read_metrics, write_metrics_row)
 from pipeline.reporting.plot import PALETTE, nice_ticks, tick_label
 
@@ -111,35 +111,6 @@ def test_figures_name_a_missing_column(tmp_path):
         draw_run_figures(path)
     with pytest.raises(FileNotFoundError, match="no metrics file"):
         draw_run_figures(tmp_path / "nowhere.csv")
-
-
-def test_comparison_figure_draws_one_curve_per_algorithm(tmp_path):
-    runs = {name: write_run(tmp_path / name / "metrics.csv", rate)
-            for name, rate in (("mindagger", 50), ("dagger", 300), ("bc", 200))}
-    image = load(draw_comparison(runs, tmp_path / "compare.png"))
-    for colour in PALETTE[:3]:
-        assert pixels_of(image, colour) > 100
-    assert pixels_of(image, PALETTE[3]) == 0
-    with pytest.raises(ValueError, match="x-axis column"):
-        draw_comparison(runs, tmp_path / "c.png", x="states")
-
-
-def test_comparison_table_reports_each_runs_final_row(tmp_path):
-    a, b, empty = tmp_path / "a.csv", tmp_path / "b.csv", tmp_path / "empty.csv"
-    write_metrics_row(a, row(4, 100, 0.2))
-    write_metrics_row(a, row(8, 150, 0.9))
-    write_metrics_row(b, row(8, 900, 0.5, extra=1.0, success_lo=0.237, success_hi=0.763,
-                             episodes=10))
-    empty.write_text(",".join(REQUIRED) + "\n")
-    table = comparison_table({"mindagger": a, "dagger": b, "bc": empty})
-    assert table.splitlines() == [
-        "| algorithm | success | 95 % interval (episodes) | distance (m) | accuracy | "
-        "states collected | agent runs |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-        "| mindagger | 90.0 % | n/a | 1.00 | 86.0 % | 150 | 8 |",
-        "| dagger | 50.0 % | 24–76 % (10) | 5.00 | 70.0 % | 900 | 8 |",
-        "| bc | n/a | n/a | n/a | n/a | n/a | n/a |",
-    ]
 
 
 def test_ticks_are_round_and_labels_short():

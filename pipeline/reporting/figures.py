@@ -191,68 +191,6 @@ def draw_dataset_figure(metrics: dict, out_png, x: str = "agent_runs", title: st
     return save_png(out_png, image)
 
 
-def draw_comparison(runs: dict, out_png, x: str = "dataset_size", metric: str = "success",
-                    title: str = "") -> Path:
-    """One curve per algorithm: ``metric`` (default success) vs ``x`` (default states collected).
-
-    ``runs`` maps a name (legend label) to the path of its metrics.csv.
-    """
-    if not runs:
-        raise ValueError("draw_comparison needs at least one {name: metrics.csv path}")
-    if x not in X_LABELS:
-        raise ValueError(f"x={x!r} is not an x-axis column; use one of {sorted(X_LABELS)}")
-    series = []
-    for name, path in runs.items():
-        metrics = read_metrics(path)
-        _need(metrics, [x, metric], path)
-        series.append(Series(str(name), metrics[x], metrics[metric]))
-    panel = next((p for p in PANELS if p[0] == metric), (metric, metric, metric, None))
-    height = 420
-    image = canvas(WIDTH, height)
-    draw_panel(image, (0, 0, WIDTH, height), series, xlabel=X_LABELS[x], ylabel=panel[2],
-               title=title or f"{panel[1]} vs {X_LABELS[x]}", ylim=panel[3])
-    return save_png(out_png, image)
-
-
-def _final(metrics: dict, column: str) -> float:
-    values = metrics.get(column, np.zeros(0))
-    return float(values[-1]) if len(values) and values.dtype != object else math.nan
-
-
-def _fmt(value: float, kind: str) -> str:
-    if not math.isfinite(value):
-        return "n/a"
-    return {"rate": f"{100 * value:.1f} %", "metres": f"{value:.2f}",
-            "count": f"{int(round(value))}"}[kind]
-
-
-def comparison_table(runs: dict) -> str:
-    """Markdown table: each algorithm's final success with its Wilson 95 % interval and episode
-    count, distance, accuracy and states collected.
-
-    ``runs`` maps a name to the path of its metrics.csv; "final" is the last row (the end of
-    the run's budget). A run without rows shows ``n/a``.
-    """
-    lines = ["| algorithm | success | 95 % interval (episodes) | distance (m) | accuracy | "
-             "states collected | agent runs |", "|---|---:|---:|---:|---:|---:|---:|"]
-    for name, path in runs.items():
-        m = read_metrics(path)
-        cells = [_fmt(_final(m, "success"), "rate"), _interval(m),
-                 _fmt(_final(m, "distance"), "metres"),
-                 _fmt(_final(m, "accuracy"), "rate"), _fmt(_final(m, "dataset_size"), "count"),
-                 _fmt(_final(m, "agent_runs"), "count")]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def _interval(metrics: dict) -> str:
-    """The final row's Wilson 95 % interval of success and its episode count, or n/a."""
-    lo, hi, n = (_final(metrics, c) for c in ("success_lo", "success_hi", "episodes"))
-    if not all(math.isfinite(v) for v in (lo, hi, n)):
-        return "n/a"
-    return f"{100 * lo:.0f}–{100 * hi:.0f} % ({int(n)})"
-
-
 # -- reinforcement learning ----------------------------------------------------------------
 #: RL panels: (title, y-axis label, fixed y limits, {column: legend label}).
 RL_PANELS = (("Success rate", "success", (0.0, 1.0),
