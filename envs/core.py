@@ -47,7 +47,8 @@ class NavConfig:
     'heldout' (re-drawn from the other 9 wall and 10 floor textures, never drawn by 'random')."""
     expert: str = "demo"
     """Which expert fills ``expert_action``: 'demo' (pi_t, follows the layout's single
-    demonstration) or 'geodesic' (shortest path to the goal). Both are always observed too."""
+    demonstration) or 'geodesic' (shortest path to the goal); ``geodesic_action`` always holds
+    the latter. The TorchRL env observes both; the Gymnasium env returns them in ``info``."""
     expert_lookahead: int = 3
     """How many cells ahead along its path the expert may aim when the straight line there is
     clear of walls and hazards (1 = cell centre by cell centre)."""
@@ -88,10 +89,15 @@ class NavConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> "NavConfig":
+        """The config of ``kwargs``; an unknown option raises ``TypeError`` in Python's own
+        words ("got an unexpected keyword argument 'frameskip'"), which clients such as
+        TorchRL's ``GymEnv`` recognise to drop an option they offered, plus the known ones."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:
-            raise TypeError(f"unknown option(s) {unknown}; known options: {sorted(known)}")
+            more = f" (unknown options: {unknown})" if len(unknown) > 1 else ""
+            raise TypeError(f"NavConfig() got an unexpected keyword argument {unknown[0]!r}{more}; "
+                            f"known options: {sorted(known)}")
         return cls(**kwargs)
 
     def load_layouts(self) -> list[Layout]:

@@ -2,7 +2,9 @@
 
 dm_control's ``Physics.render`` renders the scene twice to get RGB and depth; this camera
 renders once and reads both buffers. It uses the physics' own GL and MuJoCo contexts
-(``physics.contexts``), so the backend chosen in :mod:`envs.gl` applies.
+(``physics.contexts``), so the backend chosen in :mod:`envs.gl` applies. The contexts are made
+on the first frame, not before: an env that was built but never reset holds no GL state, so a
+process may build one (Gymnasium's vector envs do, to read the spaces) and then fork.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from envs.gl import rendering_error
+from envs import gl
 
 
 class Camera:
@@ -40,10 +42,18 @@ class Camera:
         extent = model.stat.extent
         self._near = model.vis.map.znear * extent
         self._far = model.vis.map.zfar * extent
-        try:
-            self._contexts = physics.contexts
-        except Exception as exc:  # GL/EGL failures surface as many exception types
-            raise rendering_error(exc) from exc
+        self._made = None
+
+    @property
+    def _contexts(self):
+        """The physics' GL and MuJoCo contexts, made on first use (see :mod:`envs.gl`)."""
+        if self._made is None:
+            gl.prepare_context()  # raises its own one-line error: not a missing library
+            try:
+                self._made = self._physics.contexts
+            except Exception as exc:  # GL/EGL failures surface as many exception types
+                raise gl.rendering_error(exc) from exc
+        return self._made
 
     def _draw(self, depth: bool) -> None:
         mujoco.mjr_render(self._rect, self._scene, self._contexts.mujoco.ptr)

@@ -7,6 +7,10 @@ Keys (root): ``pixels`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres (``dept
 ``collision`` bool (1,). Action: ``action`` int64 () in {0 forward, 1 reverse, 2 turn left,
 3 turn right}; with ``speed_action=True`` also ``speed`` float32 (1,) in [0, 1].
 ``reward`` float32 (1,); ``done``/``terminated``/``truncated`` bool (1,).
+
+Unlike the Gymnasium env (:mod:`envs.gym_env`, which returns them in ``info``), this env keeps
+the privileged keys in its observation: the pipeline's labels, write filters and evaluation read
+them, and every policy reads only its own ``in_keys``.
 """
 
 from __future__ import annotations

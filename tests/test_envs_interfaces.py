@@ -63,8 +63,8 @@ import hashlib, json, gymnasium
 env = gymnasium.make("envs:mindagger/Course-v0", textures="random", image_size=(24, 32))
 out = []
 for i in range(3):
-    obs, _ = env.reset(seed={seed} if i == 0 else None)
-    out.append([int(obs["layout_id"]), hashlib.sha1(obs["pixels"].tobytes()).hexdigest()])
+    obs, info = env.reset(seed={seed} if i == 0 else None)
+    out.append([int(info["layout_id"]), hashlib.sha1(obs["pixels"].tobytes()).hexdigest()])
 print(json.dumps(out))
 """
 
