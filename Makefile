@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-ALGO ?= mindagger
+ALGO ?=
 ARGS ?=
 RESUME ?=
 
@@ -26,7 +26,7 @@ bench: $(STAMP)
 	@set -e; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b; done
 
 train: $(STAMP)
-	$(PY) -m pipeline train --algo $(ALGO) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
+	$(PY) -m pipeline train $(if $(ALGO),--algo $(ALGO)) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
 
 # Held-out metrics (with 95 % intervals) of a trained run: make eval RUN=runs/<dir> ARGS="episodes=3"
 RUN ?=

@@ -8,7 +8,7 @@ Public API:
   :func:`make_schedule`;
 * write-path filters — :class:`DisagreementFilter`, :class:`KeepAll`, :class:`EntropyFilter`;
 * the dataset — :func:`make_dataset`, :func:`save_dataset`, :class:`ImitationBuffer`,
-  :class:`ImitationRecord`;
+  :class:`ImitationRecord`, :class:`DatasetStateError` (a missing or damaged saved state);
 * agent nodes — :class:`AgentNodes` / :func:`make_agent_nodes`, :class:`AgentNodeError`;
 * :func:`make_parts` — a (schedule, write filter) pair by part name (seed 000 §5's algorithms
   are rows of :data:`pipeline.algorithms.ALGORITHMS` naming them).
@@ -16,6 +16,7 @@ Public API:
 
 from collectors.dataset import (ImitationBuffer, ImitationRecord, make_dataset, save_dataset,
                                  write_filter_of)
+from collectors.store import DatasetStateError
 from collectors.filters import DisagreementFilter, EntropyFilter, KeepAll, WriteFilter
 from collectors.nodes import AgentNodeError, AgentNodes, make_agent_nodes, node_seeds
 from collectors.policy import MixturePolicy
@@ -47,7 +48,7 @@ def make_parts(schedule: str, write_filter: str, **schedule_kwargs) -> tuple[Sch
     return schedule_part, cls(max_nodes=schedule_part.max_nodes)
 
 
-__all__ = ["AgentNodeError", "AgentNodes", "DaggerSchedule", "DeepActiveSchedule",
+__all__ = ["AgentNodeError", "AgentNodes", "DaggerSchedule", "DatasetStateError", "DeepActiveSchedule",
            "DisagreementFilter", "EntropyFilter", "ExpertSchedule", "ImitationBuffer", "ImitationRecord", "KeepAll",
            "LearnerSchedule", "MinDaggerSchedule", "MixturePolicy", "Schedule", "WriteFilter", "make_parts", "WRITE_FILTERS",
            "make_agent_nodes", "make_dataset", "make_schedule", "node_seeds", "save_dataset",

@@ -6,7 +6,10 @@ Each node keeps two small files under ``<run_dir>/nodes/``:
 * ``node-<i>.error.json`` — written once if the worker raises: the traceback plus the status.
 
 The main process (:class:`collectors.nodes.AgentNodes`) watches them; files survive a worker
-that dies without Python getting a chance to report (then only the status is known).
+that dies without Python getting a chance to report (then only the status is known). Progress
+goes through shared memory instead (a file write per step would cost too much): the node's
+row of ``heartbeat.bin``, counters that every process maps (:func:`heartbeat_counts`) and the
+node bumps at every env step (:class:`~collectors.watchdog.Heartbeat` reads them).
 """
 
 from __future__ import annotations
@@ -116,31 +119,74 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+#: Columns of a node's heartbeat row: env steps in all, steps into the current run, resets.
+STEPS, RUN_STEP, RESETS = 0, 1, 2
+_STEP, _RESET = torch.tensor([1, 1, 0]), torch.tensor([0, 0, 1])
+_MAPPED: dict[tuple[str, int], torch.Tensor] = {}
+
+
+def heartbeat_counts(path: str | Path, num_nodes: int | None = None) -> torch.Tensor:
+    """The heartbeat counters ``[nodes, 3]`` mapped (shared) from the file ``path``.
+
+    With ``num_nodes``, the file is made first, of real zero bytes (a node's write into it
+    never needs disk space). Env factories reach the workers cloudpickled, which copies
+    tensors; a file mapping is shared whatever carries its path.
+    """
+    if num_nodes is not None:
+        Path(path).write_bytes(bytes(int(num_nodes) * 3 * 8))
+    size = os.path.getsize(path) // 8
+    return torch.from_file(str(path), shared=True, size=size, dtype=torch.int64).view(-1, 3)
+
+
+def _heartbeat_row(path: str, node: int) -> torch.Tensor:
+    row = _MAPPED.get((path, node))
+    if row is None:
+        row = _MAPPED[(path, node)] = heartbeat_counts(path)[node]
+    return row
+
+
 class NodeStamp(Transform):
-    """Stamps ``"node_id"`` on every state and records the node's status at each reset.
+    """Stamps ``"node_id"`` on every state, records the node's status at each reset and counts
+    its progress.
 
     Args:
         node: the node id.
         seed: the env seed of this node (reported with failures).
         status_dir: where ``node-<node>.status.json`` is written (``None``: no file).
+        heartbeat: the file of the heartbeat counters (:func:`heartbeat_counts`: columns
+            :data:`STEPS`, :data:`RUN_STEP`, :data:`RESETS`) whose row ``node`` this bumps
+            (``None``: none).
     """
 
-    def __init__(self, node: int, seed: int, status_dir: str | Path | None = None):
+    def __init__(self, node: int, seed: int, status_dir: str | Path | None = None,
+                 heartbeat: str | Path | None = None):
         super().__init__(in_keys=[], out_keys=["node_id"])
         self.node, self.seed = int(node), int(seed)
         self.status_dir = None if status_dir is None else str(status_dir)
+        self.heartbeat = None if heartbeat is None else str(heartbeat)
         self.episodes = 0
+
+    @property
+    def beat(self) -> torch.Tensor | None:
+        """This node's heartbeat row (mapped once per process)."""
+        return None if self.heartbeat is None else _heartbeat_row(self.heartbeat, self.node)
 
     def _stamp(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set("node_id", torch.full(tensordict.batch_size, self.node, dtype=torch.int64))
         return tensordict
 
     def _step(self, tensordict, next_tensordict):
+        if self.heartbeat is not None:
+            self.beat.add_(_STEP)
         return self._stamp(next_tensordict)
 
     def _reset(self, tensordict, tensordict_reset):
         layout = tensordict_reset.get("layout_id", None)
         self.episodes += 1
+        if self.heartbeat is not None:
+            beat = self.beat
+            beat[RUN_STEP] = 0
+            beat.add_(_RESET)
         if self.status_dir is not None:
             write_json(status_path(self.status_dir, self.node), {
                 "node": self.node, "seed": self.seed, "episode": self.episodes - 1,
@@ -161,19 +207,21 @@ class NodeEnvFactory:
         env_factory: callable returning a TorchRL ``EnvBase``; called with ``seed=<int>``.
         node: node id.
         seed: env seed of this node.
-        status_dir: see :class:`NodeStamp`.
+        status_dir, heartbeat: see :class:`NodeStamp`.
     """
 
-    def __init__(self, env_factory, node: int, seed: int, status_dir: str | Path | None = None):
+    def __init__(self, env_factory, node: int, seed: int, status_dir: str | Path | None = None,
+                 heartbeat: str | Path | None = None):
         self.env_factory, self.node, self.seed = env_factory, int(node), int(seed)
-        self.status_dir = status_dir
+        self.status_dir, self.heartbeat = status_dir, heartbeat
 
     def __call__(self) -> EnvBase:
         env = self.env_factory(seed=self.seed)
         if not isinstance(env, EnvBase):
             raise TypeError(f"env_factory must return a TorchRL EnvBase, got {type(env).__name__}.")
         env = env.append_transform(InitTracker())
-        return env.append_transform(NodeStamp(self.node, self.seed, self.status_dir))
+        return env.append_transform(NodeStamp(self.node, self.seed, self.status_dir,
+                                              self.heartbeat))
 
 
 class ReportingCollector(Collector):
@@ -190,7 +238,11 @@ class ReportingCollector(Collector):
         status_dir, node = _WORKER["status_dir"], self.worker_idx
         if status_dir is None or node is None:
             return
-        write_json(error_path(status_dir, node), {
-            "node": node, "exception": f"{type(err).__name__}: {err}",
-            "traceback": traceback.format_exc(), "status": read_json(status_path(status_dir, node)),
-            "pid": os.getpid(), "time": time.time()})
+        try:
+            write_json(error_path(status_dir, node), {
+                "node": node, "exception": f"{type(err).__name__}: {err}",
+                "traceback": traceback.format_exc(),
+                "status": read_json(status_path(status_dir, node)), "pid": os.getpid(),
+                "time": time.time()})
+        except OSError:  # a full disk: the watchdog reports the exit and the free space
+            pass

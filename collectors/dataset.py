@@ -2,8 +2,9 @@
 
 Layout under a run directory ``root``::
 
-    root/dataset/storage/   memory-mapped columns (one file per key), written in place
-    root/dataset/*          writer / sampler / filter-counter state (``ReplayBuffer.dumps``)
+    root/dataset/storage/     memory-mapped columns (one file per key), written in place
+    root/dataset/state.json   committed length, write cursor, filter counters, finished runs
+    root/dataset/lock         the lock file every reader and writer takes (collectors.store)
 
 A stored state (one row) holds only what imitation needs:
 
@@ -27,8 +28,9 @@ multi-process collectors refuse an initialised storage without it when
 
 from __future__ import annotations
 
-import multiprocessing
-import warnings
+import contextlib
+import logging
+import os
 from pathlib import Path
 
 import torch
@@ -37,6 +39,10 @@ from torchrl.data import LazyMemmapStorage, ReplayBuffer
 from torchrl.envs.transforms import Compose, Transform
 
 from collectors.filters import WriteFilter
+from collectors.store import (STATE_FILE, DatasetLock, DatasetStateError, Ledger, LedgerStorage,
+                              LedgerWriter, open_columns, read_state, write_state)
+
+log = logging.getLogger(__name__)
 
 LABEL_KEY = "expert_action"
 ID_KEYS = ("node_id", "episode_id", "layout_id")
@@ -108,36 +114,111 @@ class ImitationRecord(Transform):
 
 
 class ImitationBuffer(ReplayBuffer):
-    """A TorchRL ``ReplayBuffer`` whose reads never see a write in flight.
+    """A TorchRL ``ReplayBuffer`` on memmap whose writes are all or nothing
+    (:mod:`collectors.store`).
 
     TorchRL 0.14.1's storage raises its length before it copies the rows in, so a learner
-    sampling while an agent node writes could draw rows that are not written yet (zero frames
-    labelled 0 in a fresh dataset). Here ``extend`` and the reads (``sample``, indexing) take
-    one multiprocess lock, shared with the workers' copies of the buffer.
-    Same arguments as ``ReplayBuffer``.
+    sampling while an agent node writes could draw rows that are not written yet. Here
+    ``extend`` and the reads (``sample``, indexing, :func:`save_dataset`) take one
+    :class:`~collectors.store.DatasetLock`, shared with the workers' copies of the buffer, which
+    the kernel releases when a holder dies. ``extend`` commits the new length, cursor, filter
+    counters and finished runs (memory and ``state.json``) once its rows are written; the next
+    holder after a writer that died mid-write rolls its rows back. ``len()`` counts committed
+    rows only.
+
+    Args:
+        directory: the dataset directory (``root/dataset``).
+        capacity: rows of the memmap columns.
+        slots: per-node counter slots (those of the write filter).
+        **kwargs: ``transform``, ``batch_size``, ``generator`` as for ``ReplayBuffer``.
     """
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.read_write_lock = multiprocessing.get_context("spawn").Lock()
+    def __init__(self, directory: str | Path, capacity: int, slots: int, **kwargs):
+        self.directory = Path(directory)
+        self.ledger = Ledger(slots)
+        self.read_write_lock = DatasetLock(self.directory / "lock")
+        storage = LedgerStorage(self.ledger, int(capacity), scratch_dir=self.directory / "storage",
+                                existsok=True)
+        super().__init__(storage=storage, writer=LedgerWriter(self.ledger), shared=True, **kwargs)
+
+    def share(self, shared: bool = True):
+        super().share(shared)
+        self._write_lock = contextlib.nullcontext()  # read_write_lock guards every access
+        return self
 
     def extend(self, data, **kwargs):
         with self.read_write_lock:
-            return super().extend(data, **kwargs)
+            self._recover()
+            self.ledger.writer[0] = os.getpid()  # the write-intent record
+            try:
+                index = super().extend(data, **kwargs)
+            except BaseException:
+                self.ledger.rollback(write_filter_of(self))
+                raise
+            self.ledger.commit(write_filter_of(self), finished_runs(data, self.ledger.slots))
+            self.ledger.writer.zero_()
+            self.save_state()
+            return index
+
+    def _extend(self, data, **kwargs):
+        """The rows the write path kept: before they overwrite the oldest committed rows,
+        commit that those are gone (a writer that dies mid-write leaves none half-written)."""
+        overlap = self.ledger.length + len(data) - self._storage.max_size
+        if overlap > 0:
+            self.ledger.drop_oldest(overlap)
+            self.save_state()
+        return super()._extend(data, **kwargs)
 
     def sample(self, *args, **kwargs):
         with self.read_write_lock:
+            self._recover()
             return super().sample(*args, **kwargs)
 
     def __getitem__(self, index):
         with self.read_write_lock:
+            self._recover()
             return super().__getitem__(index)
+
+    def __len__(self) -> int:
+        return self.ledger.length
+
+    def column(self, key) -> torch.Tensor:
+        """One stored column over the committed rows, oldest first (reads that column only)."""
+        with self.read_write_lock:
+            self._recover()
+            offsets = torch.arange(self.ledger.length)
+            positions = self.ledger.window(offsets, self._storage.max_size)
+            return self._storage._storage.get(key)[positions]
+
+    def save_state(self) -> None:
+        """Write the committed state to ``state.json`` (call with the lock held)."""
+        write_state(self.directory / STATE_FILE, self.ledger.to_json(self._storage.max_size))
+
+    def _recover(self) -> None:
+        """Roll back the write of a holder that died mid-write (its lock went with it), if
+        any; a write of this process in flight (a nested call) is left alone."""
+        pid = int(self.ledger.writer[0])
+        if pid and self.read_write_lock.depth == 1:
+            log.warning("The dataset in %s: a write by process %d did not finish; its rows "
+                        "are dropped.", self.directory, pid)
+            self.ledger.rollback(write_filter_of(self))
+            self.save_state()
+
+
+def finished_runs(data, slots: int) -> torch.Tensor:
+    """Runs that end in ``data`` (its ``("next", "done")`` flags), per node slot."""
+    done = data.get(("next", "done"), None) if isinstance(data, TensorDictBase) else None
+    if done is None:
+        return torch.zeros(slots, dtype=torch.int64)
+    node = data.get("node_id", torch.zeros(done.shape[:data.batch_dims], dtype=torch.int64))
+    node = node.reshape(-1).to(torch.int64).clamp(0, slots - 1)
+    return torch.bincount(node[done.reshape(node.numel(), -1).any(-1)], minlength=slots)
 
 
 def make_dataset(root: str | Path, image_size: tuple[int, int], *,
                  write_filter: WriteFilter | None = None, capacity: int = 1_000_000,
                  depth: bool = False, batch_size: int | None = None,
-                 seed: int | None = None) -> ReplayBuffer:
+                 seed: int | None = None, expected_size: int = 0) -> ImitationBuffer:
     """Create the dataset under ``root/dataset``, or reopen it if one was saved there.
 
     Args:
@@ -149,45 +230,71 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
         depth: also store depth maps.
         batch_size: default ``sample()`` batch size (``None``: pass it to ``sample(n)``).
         seed: seed of the sampling generator (``None``: the global torch RNG).
+        expected_size: states the caller knows were saved (a run's checkpoint): with no saved
+            state to reopen, :class:`~collectors.store.DatasetStateError` instead of an empty
+            dataset.
 
     Returns:
-        A shared :class:`ImitationBuffer` (a TorchRL ``ReplayBuffer``) whose write path is ``Compose(ImitationRecord, filter)``.
-        Reopening restores the states, the write cursor and the filter counters; the
-        image size and depth flag must match the saved ones.
+        A shared :class:`ImitationBuffer` (a TorchRL ``ReplayBuffer``) whose write path is
+        ``Compose(ImitationRecord, filter)``. Reopening restores the committed states, the
+        write cursor, the filter counters and the finished runs (:func:`dataset_runs`) from
+        ``state.json`` and the memmap columns (plain data: nothing is unpickled); the image
+        size and depth flag must match the saved ones. A missing or damaged state raises
+        :class:`~collectors.store.DatasetStateError` naming the file.
     """
     directory = Path(root) / "dataset"
     write_filter = write_filter if write_filter is not None else _keep_all()
     transform = Compose(ImitationRecord(image_size, depth), write_filter)
     generator = None if seed is None else torch.Generator().manual_seed(int(seed))
-    storage = LazyMemmapStorage(int(capacity), scratch_dir=directory / "storage",
-                                existsok=True)
-    buffer = ImitationBuffer(storage=storage, transform=transform, batch_size=batch_size,
-                             generator=generator, shared=True)
-    if (directory / "buffer_metadata.json").exists():
-        _check_schema(directory, image_size, depth, capacity)
-        buffer.loads(directory)
-        if seed is not None:  # a fixed seed wins over the saved sampling RNG state
-            buffer.set_rng(torch.Generator().manual_seed(int(seed)))
-    else:
-        directory.mkdir(parents=True, exist_ok=True)
-        _initialise(buffer, storage, example_record(image_size, depth))
-        save_dataset(buffer)
+    state = read_state(directory, int(capacity))
+    buffer = ImitationBuffer(directory, capacity, write_filter.seen.numel(), transform=transform,
+                             batch_size=batch_size, generator=generator)
+    if state is not None and (state["length"] or (directory / "storage").exists()):
+        _reopen(buffer, state, image_size, depth, capacity)
+        return buffer
+    if (directory / "storage" / "meta.json").exists() or expected_size:
+        raise DatasetStateError(
+            f"{directory / STATE_FILE} is missing, but "
+            + (f"the run's checkpoint counts {expected_size} states"
+               if expected_size else f"{directory / 'storage'} holds a dataset")
+            + ": its length and write cursor cannot be recovered; restore the file from a copy "
+            "or start a new run")
+    directory.mkdir(parents=True, exist_ok=True)
+    with buffer.read_write_lock:
+        buffer.save_state()  # first: a crash while the columns are made leaves an empty state
+        _initialise(buffer, buffer.storage, example_record(image_size, depth))
+        buffer.save_state()
     return buffer
 
 
-def save_dataset(buffer: ReplayBuffer) -> Path:
-    """Persist the write cursor, counts and filter counters of a :func:`make_dataset` buffer.
+def _reopen(buffer: ImitationBuffer, state: dict, image_size, depth, capacity) -> None:
+    directory = buffer.directory
+    columns = _columns(directory)
+    _check_schema(directory, columns, image_size, depth, capacity)
+    buffer.storage._storage, buffer.storage.initialized = columns, True
+    with buffer.read_write_lock:
+        buffer.ledger.load(state, write_filter_of(buffer))
+        if not (directory / STATE_FILE).exists():  # a dataset saved by TorchRL's dumps
+            log.warning("%s: converted TorchRL's saved state to %s; the filter counters "
+                        "restart from 0.", directory, STATE_FILE)
+            buffer.save_state()
 
-    The states themselves are already on disk (memmap); this is cheap (no copy).
-    Returns the dataset directory.
+
+def save_dataset(buffer: ReplayBuffer) -> Path:
+    """Persist the committed length, cursor, filter counters and finished runs of a
+    :func:`make_dataset` buffer (``state.json``, plain JSON). Every completed write already
+    did; this is cheap (the states themselves are on disk). Returns the dataset directory.
     """
     directory = dataset_dir(buffer)
-    with warnings.catch_warnings():
-        # After a reopen the rows are written by workers, so this process's storage has no
-        # "last cursor"; torchrl only needs it for storage save hooks, which are not used here.
-        warnings.filterwarnings("ignore", message="last_cursor is None")
-        buffer.dumps(directory)
+    with buffer.read_write_lock:
+        buffer._recover()
+        buffer.save_state()
     return directory
+
+
+def dataset_runs(buffer: ImitationBuffer) -> torch.Tensor:
+    """Runs finished per node slot whose states are in the dataset (committed, over sessions)."""
+    return buffer.ledger.runs
 
 
 def dataset_dir(buffer: ReplayBuffer) -> Path:
@@ -213,7 +320,7 @@ def write_filter_of(buffer: ReplayBuffer) -> WriteFilter | None:
 
 def stored_bytes_per_state(buffer: ReplayBuffer) -> int:
     """Bytes one stored state occupies (sum over the stored columns of one row)."""
-    columns = _columns(dataset_dir(buffer))
+    columns = buffer.storage._storage
     return sum(t[0].numel() * t.element_size() for t in columns.values(True, True))
 
 
@@ -231,11 +338,10 @@ def _initialise(buffer: ReplayBuffer, storage: LazyMemmapStorage, example: Tenso
 
 def _columns(directory: Path) -> TensorDict:
     """The stored columns, memory-mapped (nothing is read): shapes ``(capacity, ...)``."""
-    return TensorDict.load_memmap(directory / "storage")
+    return open_columns(directory / "storage")
 
 
-def _check_schema(directory: Path, image_size, depth, capacity) -> None:
-    columns = _columns(directory)
+def _check_schema(directory: Path, columns: TensorDict, image_size, depth, capacity) -> None:
     h, w = _check_size(image_size)
     have, stored_depth = tuple(columns.get("pixels").shape), "depth" in columns.keys()
     if have[1:] != (h, w, 3) or stored_depth != bool(depth):
@@ -258,14 +364,14 @@ def label_shares(buffer: ReplayBuffer) -> dict[str, float]:
     """Share of each of pi_t's labels among the stored states: ``{"label_forward": ...}``
     (names from :data:`envs.actions.ACTION_NAMES`, spaces as ``_``; NaN while empty).
 
-    Reads only the label column (the storage's memory-mapped columns are sliced, not loaded).
+    Reads only the label column (the storage's memory-mapped columns are not loaded).
     """
     from envs.actions import ACTION_NAMES
 
-    n = len(buffer)
     names = [f"label_{name.replace(' ', '_')}" for name in ACTION_NAMES]
+    labels = buffer.column(LABEL_KEY).reshape(-1)
+    n = labels.numel()
     if n == 0:
         return dict.fromkeys(names, float("nan"))
-    labels = buffer.storage.get(slice(0, n)).get(LABEL_KEY).reshape(-1)
     counts = torch.bincount(labels.to(torch.int64), minlength=len(names))[:len(names)]
     return {name: float(c) / n for name, c in zip(names, counts.tolist())}

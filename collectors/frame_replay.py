@@ -23,19 +23,23 @@ pointers live in RAM and are rebuilt from ``prev`` on reopen; a transition is sa
 both its frames are in the ring. n-step targets follow the successor chain up to ``n`` steps and
 stop at an episode end or at the newest frame of an episode in progress.
 
-Layout under ``directory``: ``storage/`` (memmap columns), TorchRL's writer state
-(``ReplayBuffer.dumps``) and ``index.pt`` (counters and a RAM copy of the scalar columns).
+Layout under ``directory``: ``storage/`` (memmap columns) and ``state.json`` (the counters).
+Both are plain data: a reopen reads the JSON and opens the columns as raw memmap files (the
+RAM copy of the scalar columns is read back from them); nothing is unpickled.
 """
 
 from __future__ import annotations
 
-import os
+import json
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage, ReplayBuffer
 
+from collectors.store import DatasetStateError, open_columns, write_state
+
+STATE_FORMAT = "mindagger-replay/1"
 SCALARS = {"action": torch.int64, "reward": torch.float32, "terminated": torch.bool,
            "truncated": torch.bool, "prev": torch.int64}
 
@@ -65,8 +69,9 @@ class FrameReplay:
                                    for k, d in SCALARS.items()}, [self.capacity])
         self.successor = torch.full((self.capacity,), -1, dtype=torch.int64)
         self._open: dict[int, tuple[int, int]] = {}  # node -> (abs row of last frame, traj id)
-        if (self.directory / "index.pt").exists():
-            self._reopen()
+        state = self._read_state()
+        if state is not None:
+            self._reopen(state)
 
     # -- writing ---------------------------------------------------------------------------
     def extend(self, batch: TensorDictBase) -> int:
@@ -203,23 +208,56 @@ class FrameReplay:
 
     # -- persistence -----------------------------------------------------------------------
     def save(self) -> None:
-        """Persist the writer state and the index (the frames are already on disk)."""
-        self.buffer.dumps(self.directory)
-        tmp = self.directory / "index.tmp"
-        torch.save({"written": self.written, "transitions": self.transitions,
-                    "capacity": self.capacity, "frame_shape": self.frame_shape,
-                    "scalars": self.scalars.to_dict()}, tmp)
-        os.replace(tmp, self.directory / "index.pt")
+        """Persist the counters (``state.json``; the frames and scalars are already on disk)."""
+        write_state(self.directory / "state.json", {
+            "format": STATE_FORMAT, "written": self.written, "transitions": self.transitions,
+            "capacity": self.capacity, "frame_shape": list(self.frame_shape)})
 
-    def _reopen(self) -> None:
-        state = torch.load(self.directory / "index.pt", weights_only=True)  # tensors, plain data
+    def _read_state(self) -> dict | None:
+        path = self.directory / "state.json"
+        if not path.exists():
+            return self._legacy_state()
+        try:
+            state = json.loads(path.read_text())
+            ok = (state.get("format") == STATE_FORMAT and all(
+                type(state[k]) is int and state[k] >= 0 for k in ("written", "transitions",
+                                                                    "capacity")))
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            ok = False
+        if not ok:
+            raise DatasetStateError(f"{path} is damaged (not a {STATE_FORMAT} state); restore "
+                                    "it from a copy or start a new run")
+        return state
+
+    def _legacy_state(self) -> dict | None:
+        """A replay saved by TorchRL's ``dumps`` (before ``state.json``): its JSON writer state
+        (the transitions count was pickled: frames written stand in for it)."""
+        try:
+            writer = json.loads((self.directory / "writer" / "metadata.json").read_text())
+            written = int(writer["write_count"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return {"written": written, "transitions": written, "capacity": self.capacity,
+                "frame_shape": list(self.frame_shape)}
+
+    def _reopen(self, state: dict) -> None:
         if state["capacity"] != self.capacity or tuple(state["frame_shape"]) != self.frame_shape:
             raise ValueError(f"the replay memory in {self.directory} holds "
                              f"{state['capacity']} frames of {tuple(state['frame_shape'])}; "
                              "reopen it with the same capacity and image size")
-        self.buffer.loads(self.directory)
         self.written, self.transitions = state["written"], state["transitions"]
-        self.scalars = TensorDict(state["scalars"], [self.capacity])
+        if not self.written:
+            return
+        storage, writer = self.buffer.storage, self.buffer._writer
+        columns = open_columns(self.directory / "storage")
+        if tuple(columns.get("pixels").shape) != (self.capacity, *self.frame_shape):
+            raise DatasetStateError(f"{self.directory / 'storage'} does not hold "
+                                    f"{self.capacity} frames of {self.frame_shape}; start a "
+                                    "new run")
+        storage._storage, storage.initialized = columns, True
+        storage._len = min(self.written, self.capacity)
+        writer._cursor, writer._write_count = self.written % self.capacity, self.written
+        self.scalars = columns.select(*SCALARS).to_tensordict()  # the RAM copy
         rows = min(self.written, self.capacity)
         position = torch.arange(rows)
         absolute = position + self.capacity * ((self.written - 1 - position) // self.capacity)

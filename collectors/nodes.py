@@ -7,10 +7,14 @@ central replay buffer (``trajs_per_batch=1``: Algorithm 1 appends D_n after the 
 The learner pushes weights with :meth:`AgentNodes.update_policy_weights_`; every stored state
 carries the version of the weights that acted (``track_policy_version``).
 
-Failures: a watchdog thread polls the workers; a worker that raises or dies is reported as an
-:class:`AgentNodeError` (traceback + layout/seed of its run) by :meth:`AgentNodes.check`, by
-:meth:`AgentNodes.wait_until` and by the weight push, within ``watchdog_interval`` seconds.
-Shutdown is bounded by ``shutdown_timeout`` (graceful, then terminate, then kill).
+Failures: a watchdog thread polls the workers; a worker that raises, dies (the signal named:
+SIGBUS from a memmap write on a full disk says so) or makes no progress for ``stall_seconds``
+(:class:`~collectors.watchdog.Heartbeat`; it is then killed, which frees the dataset lock it
+may hold) is reported as an :class:`AgentNodeError` (reason + layout/seed of its run,
+traceback) by :meth:`AgentNodes.check`, by :meth:`AgentNodes.wait_until` and by the weight
+push, within ``watchdog_interval`` seconds. A node that dies mid-write leaves the dataset
+consistent (:mod:`collectors.store`). Shutdown is bounded by ``shutdown_timeout`` (graceful,
+then terminate, then kill).
 """
 
 from __future__ import annotations
@@ -31,22 +35,9 @@ from torchrl.weight_update import SharedMemWeightSyncScheme
 from collectors import _worker
 from collectors.dataset import dataset_dir, save_dataset, write_filter_of
 from collectors.policy import MixturePolicy
+from collectors.watchdog import AgentNodeError, Heartbeat, death_reason
 
 log = logging.getLogger(__name__)
-
-
-class AgentNodeError(RuntimeError):
-    """An agent node failed. ``node``, ``status`` (layout/seed) and ``worker_traceback``."""
-
-    def __init__(self, node: int, reason: str, status: dict | None, worker_traceback: str = ""):
-        self.node, self.status, self.worker_traceback = node, status or {}, worker_traceback
-        where = ("on an unknown layout (it failed before its first reset)" if not status else
-                 f"on layout {status.get('layout_id')} (env seed {status.get('seed')}, "
-                 f"episode {status.get('episode')} of this worker)")
-        text = f"Agent node {node} {reason} {where}."
-        if worker_traceback:
-            text += f"\n\nWorker traceback:\n{worker_traceback}"
-        super().__init__(text)
 
 
 def node_seeds(seed: int, num_nodes: int) -> list[int]:
@@ -80,6 +71,8 @@ class AgentNodes:
         worker_nice: CPU niceness added to each worker process: above 0, the workers yield
             the CPU to the learner (nice 0) when something else (an evaluation) wants it too.
         watchdog_interval: seconds between two health checks of the workers.
+        stall_seconds: a node that owes env steps and takes none for this long is reported
+            (:class:`~collectors.watchdog.Heartbeat`) and killed.
         shutdown_timeout: bound on :meth:`shutdown` in seconds.
         weight_push_timeout: bound on one weight push; a push that does not return in time
             raises the failure of a dead node, or ``TimeoutError``.
@@ -93,15 +86,18 @@ class AgentNodes:
                  run_dir: str | Path | None = None, frames_per_batch: int = 32,
                  max_steps_per_run: int | None = None, worker_threads: int = 1,
                  worker_nice: int = 0, watchdog_interval: float = 0.5,
-                 shutdown_timeout: float = 10.0,
+                 stall_seconds: float = 60.0, shutdown_timeout: float = 10.0,
                  weight_push_timeout: float = 30.0, **collector_kwargs):
         self._check_args(env_factory, policy, dataset, num_nodes)
         self.policy, self.dataset, self.num_nodes = policy, dataset, int(num_nodes)
         self.status_dir = self._status_dir(run_dir, dataset)
         self.seeds = node_seeds(seed, self.num_nodes)
         self.shutdown_timeout, self.weight_push_timeout = shutdown_timeout, weight_push_timeout
+        self.frames_per_batch = int(frames_per_batch)
+        self.heartbeat = Heartbeat(self.status_dir / "heartbeat.bin", self.num_nodes,
+                                   stall_seconds)
         self._failure: AgentNodeError | None = None
-        self._closed = False
+        self._closed = self._started = False
         self._version = 0
         self.worker_nice = int(worker_nice)
         self.collector = self._make_collector(env_factory, frames_per_batch, max_steps_per_run,
@@ -137,7 +133,7 @@ class AgentNodes:
     def _spawn(self, env_factory, frames_per_batch, max_steps_per_run, worker_threads, scheme,
                collector_kwargs) -> MultiAsyncCollector:
         return MultiAsyncCollector(
-            [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir)
+            [_worker.NodeEnvFactory(env_factory, i, s, self.status_dir, self.heartbeat.path)
              for i, s in enumerate(self.seeds)],
             self.policy, frames_per_batch=frames_per_batch, total_frames=-1,
             max_frames_per_traj=max_steps_per_run, track_policy_version=True,
@@ -184,13 +180,15 @@ class AgentNodes:
         """Let the nodes run free, writing into the dataset until :meth:`shutdown`."""
         self.check()
         self.collector.start()
+        self._started = True
         return self
 
     def update_policy_weights_(self, weights=None) -> None:
         """Push the learner's current weights (or ``weights``) to every node.
 
         Nodes pick them up at the start of their next run. Raises :class:`AgentNodeError`
-        if a node has failed.
+        if a node has failed, also one that hangs while the push waits for it (the wait
+        outlasts ``stall_seconds``), else ``TimeoutError`` after ``weight_push_timeout``.
         """
         self.check()
         error: list[BaseException] = []
@@ -203,11 +201,15 @@ class AgentNodes:
 
         pusher = threading.Thread(target=push, name="agent-node-weight-push", daemon=True)
         pusher.start()
-        pusher.join(self.weight_push_timeout)
-        if pusher.is_alive():  # a node died while we waited for its acknowledgement
+        wait = max(self.weight_push_timeout, self.heartbeat.stall_seconds + 1.0)
+        deadline = time.monotonic() + wait
+        while pusher.is_alive() and time.monotonic() < deadline:
+            pusher.join(0.25)
+            self.check()  # a node that died or hangs while we wait for its acknowledgement
+        if pusher.is_alive():
             self._poll()
             self.check()
-            raise TimeoutError(f"The weight push did not finish in {self.weight_push_timeout} s.")
+            raise TimeoutError(f"The weight push did not finish in {wait:g} s.")
         if error:
             raise error[0]
         self._version += 1
@@ -289,21 +291,19 @@ class AgentNodes:
         with self._poll_lock:  # the watchdog and the caller's thread both poll
             if self._failure is not None:
                 return True
-            for node in range(self.num_nodes):
-                failure = self._node_failure(node)
-                if failure is not None:
-                    self._failure = failure
-                    log.error("%s", failure)
-                    return True
-            return False
+            failure = next(filter(None, map(self._node_failure, range(self.num_nodes))), None)
+            failure = failure or self._stall()
+            if failure is not None:
+                self._failure = failure
+                log.error("%s", failure)
+            return failure is not None
 
     def _node_failure(self, node: int) -> AgentNodeError | None:
         report = _worker.read_json(_worker.error_path(self.status_dir, node))
         if report is not None:
             return AgentNodeError(node, f"raised {report['exception']}", report.get("status"),
                                   report.get("traceback", ""))
-        procs = getattr(self.collector, "procs", [])
-        proc = procs[node] if node < len(procs) else None
+        proc = self._proc(node)
         if proc is None or self._closed or _alive(proc):
             return None
         time.sleep(0.2)  # an error file may still be on its way
@@ -311,8 +311,39 @@ class AgentNodes:
         if report is not None:
             return self._node_failure(node)
         status = _worker.read_json(_worker.status_path(self.status_dir, node))
-        return AgentNodeError(node, f"died with exit code {proc.exitcode} (no Python traceback: "
-                              "killed by a signal or os._exit)", status)
+        return AgentNodeError(node, death_reason(proc.exitcode, self._data_dir()), status)
+
+    def _stall(self) -> AgentNodeError | None:
+        """The node stalled longest (others may only wait for the lock it holds), killed."""
+        if self._closed:
+            return None
+        now = time.monotonic()
+        since = {node: self.heartbeat.stalled_since(node, self._owes(node), now)
+                 for node in range(self.num_nodes)}
+        stalled = sorted((t, node) for node, t in since.items() if t is not None)
+        if not stalled:
+            return None
+        node = stalled[0][1]
+        proc = self._proc(node)
+        if proc is not None and _alive(proc):
+            proc.kill()  # the kernel frees the dataset lock it may hold; SIGKILL ends SIGSTOP
+        status = _worker.read_json(_worker.status_path(self.status_dir, node))
+        return AgentNodeError(node, self.heartbeat.reason(node), status)
+
+    def _owes(self, node: int) -> bool:
+        """Whether node ``node`` should be stepping now (free-running nodes: once started)."""
+        return self._started
+
+    def _proc(self, node: int):
+        procs = getattr(self.collector, "procs", [])
+        return procs[node] if node < len(procs) else None
+
+    def _data_dir(self) -> Path:
+        """The directory the nodes write (named in a failure that may be a full disk)."""
+        try:
+            return dataset_dir(self.dataset)
+        except (ValueError, AttributeError):
+            return self.status_dir.parent
 
     # -- shutdown -------------------------------------------------------------------------
     def shutdown(self, save: bool = True) -> None:

@@ -9,10 +9,17 @@ observations instead of being written into the imitation dataset. A TorchRL
 ``MultiAsyncCollector`` yields each worker's ``frames_per_batch`` consecutive steps as soon as
 they are ready; the worker then goes on with the weights it has (shared memory), so the
 learner trains on data at most a few weight versions old: :meth:`lag` measures it.
+
+:meth:`RLNodes.batches` drives the workers itself (TorchRL's ``MultiAsyncCollector`` protocol:
+ask a worker with ``"continue"``, take its batch from the queue, ask again) so that it never
+blocks for long: with ``idle`` it yields ``None`` when no batch came for that many seconds,
+and the caller checks its budget; a worker that was asked for a batch and makes no progress
+for ``stall_seconds`` is reported (:class:`~collectors.watchdog.Heartbeat`).
 """
 
 from __future__ import annotations
 
+import queue
 from typing import Iterator
 
 import torch
@@ -20,6 +27,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from collectors.nodes import AgentNodes
+
+
+#: Seconds between two looks at the nodes while the learner waits for a batch.
+POLL_SECONDS = 0.5
 
 
 class EvalModePolicy(TensorDictModuleBase):
@@ -51,8 +62,8 @@ class RLNodes(AgentNodes):
             ``seed=<node seed>`` in each worker; ``InitTracker`` and ``node_id`` are added).
         policy: a TensorDict module writing ``"action"``; its parameters and buffers (e.g.
             epsilon) are what :meth:`update_policy_weights_` pushes.
-        num_nodes, seed, run_dir, frames_per_batch, worker_threads, shutdown_timeout: as for
-            :class:`collectors.AgentNodes`.
+        num_nodes, seed, run_dir, frames_per_batch, worker_threads, stall_seconds,
+            shutdown_timeout: as for :class:`collectors.AgentNodes`.
     """
 
     def __init__(self, env_factory, policy, *, num_nodes: int = 2, seed: int = 0, run_dir=None,
@@ -61,6 +72,7 @@ class RLNodes(AgentNodes):
                          run_dir=run_dir, frames_per_batch=frames_per_batch, **kwargs)
         self.frames = [0] * self.num_nodes
         self.episodes = [0] * self.num_nodes
+        self._asked: list[int | None] = [None] * self.num_nodes  # steps when last asked
 
     @staticmethod
     def _check_args(env_factory, policy, dataset, num_nodes) -> None:
@@ -81,21 +93,44 @@ class RLNodes(AgentNodes):
         self.check()
         return self
 
-    def batches(self) -> Iterator[TensorDictBase]:
-        """Worker batches ``[frames_per_batch]`` as they arrive; a failed worker raises
-        :class:`~collectors.AgentNodeError` with its traceback."""
-        iterator = iter(self.collector)
+    def batches(self, idle: float | None = None) -> Iterator[TensorDictBase | None]:
+        """Worker batches ``[frames_per_batch]`` as they arrive; a failed or stalled worker
+        raises :class:`~collectors.AgentNodeError`. With ``idle`` (seconds), ``None`` is
+        yielded whenever no batch came for that long (check the budget, then go on)."""
+        collector, waited = self.collector, 0.0
+        for node in range(self.num_nodes):
+            self._ask(node)
         while True:
             try:
-                batch = next(iterator)
+                node, _, batch = collector._get_from_queue(timeout=POLL_SECONDS)
+            except (queue.Empty, TimeoutError):
+                self.check()
+                waited += POLL_SECONDS
+                if idle is not None and waited >= idle:
+                    waited = 0.0
+                    yield None
+                continue
             except Exception:
                 self._poll()
                 self.check()  # the worker's own traceback, if it left one
                 raise
-            node = int(batch.get("node_id")[0])
+            waited = 0.0
+            self.check()
             self.frames[node] += batch.numel()
             self.episodes[node] += int(batch.get(("next", "done")).sum())
+            self._ask(node)  # its next batch is collected while the learner uses this one
+            if collector._exclude_private_keys:
+                batch = batch.exclude(*[k for k in batch.keys() if k.startswith("_")])
             yield batch
+
+    def _ask(self, node: int) -> None:
+        """Send ``"continue"``: node ``node`` owes a batch from its current step count on."""
+        self._asked[node] = self.heartbeat.steps(node)  # first: the worker idles until asked
+        self.collector.pipes[node].send((node, "continue"))
+
+    def _owes(self, node: int) -> bool:
+        asked = self._asked[node]
+        return asked is not None and self.heartbeat.steps(node) - asked < self.frames_per_batch
 
     def lag(self, batch: TensorDictBase) -> torch.Tensor:
         """Weight pushes between the weights that collected each step and the newest ones."""

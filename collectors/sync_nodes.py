@@ -180,8 +180,9 @@ class SyncRLNodes(_Turns, RLNodes):
         self.frames = [0] * self.num_nodes
         self.episodes = [0] * self.num_nodes
 
-    def batches(self) -> Iterator[TensorDictBase]:
-        """``frames_per_batch`` steps of node 0, then node 1, ... and again."""
+    def batches(self, idle: float | None = None) -> Iterator[TensorDictBase]:
+        """``frames_per_batch`` steps of node 0, then node 1, ... and again (``idle`` is
+        accepted for :meth:`RLNodes.batches`'s signature: a turn never waits)."""
         while True:
             for node in range(self.num_nodes):
                 batch = self._next(node)

@@ -6,8 +6,11 @@
     python -m pipeline compare [key=value ...]
 
 Options are those of :mod:`pipeline.options` (``--algo NAME --help`` lists an algorithm's
-options with its defaults). A bad option ends the command with one line on stderr and exit
-status 2 before any work starts (no run directory is created).
+options with its defaults). A bad option, a damaged or foreign run file, a run directory in use
+by another process, a broken off-screen GL set-up or too little free space ends the command
+with one line on stderr and exit status 2 before any work starts (no run directory is created,
+nothing is changed). A run that stops safely mid-way (a non-finite loss, a full disk) ends with
+one line and exit status 1; it resumes from its last checkpoint.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import time
 from pathlib import Path
 
 from pipeline.algorithms import ALGORITHMS
-from pipeline.errors import ConfigError
+from pipeline.errors import ConfigError, RunStopped
 from pipeline.config import help_text, make_config, parse_overrides
 
 #: Short names ``pipeline eval`` takes for its options.
@@ -40,8 +43,10 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
     raw = argparse.RawDescriptionHelpFormatter
     train = sub.add_parser("train", help="train an agent", formatter_class=raw,
                            epilog=f"options of --algo {algo} (key=value):\n{help_text(algo)}")
-    train.add_argument("--algo", choices=tuple(ALGORITHMS), default="mindagger",
-                       help="algorithm (the options listed below are those of the --algo given)")
+    train.add_argument("--algo", choices=tuple(ALGORITHMS), default=None,
+                       help="algorithm (default mindagger; with --resume, the run's own, which a "
+                       "given --algo must match; the options listed below are those of the "
+                       "--algo given)")
     train.add_argument("--resume", default="", help="run directory to continue")
     train.add_argument("options", nargs="*", help="key=value options (see below)")
     evaluate = sub.add_parser("eval", help="evaluate a trained run on held-out layouts",
@@ -64,19 +69,41 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(_algo_in(argv)).parse_args(argv)
     try:
-        overrides = parse_overrides(args.options)
-        if args.command == "eval":
-            return _eval(overrides, args.json)
-        if args.command == "compare":
-            from pipeline.compare import compare, compare_options
-
-            options = compare_options(overrides)  # every run is checked before any trains
-            print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
-            return 0
-        run = _open_run(args, overrides)
+        return _command(args)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except ValueError as err:
+        if not _damaged_store(err):
+            raise
+        print(f"error: RESUME: {err}", file=sys.stderr)
+        return 2
+    except RunStopped as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+def _damaged_store(err: BaseException) -> bool:
+    """A damaged dataset or DQN replay file (``collectors.store.DatasetStateError``), looked up
+    lazily so that a bad option is reported without importing torch."""
+    store = sys.modules.get("collectors.store")
+    return store is not None and isinstance(err, store.DatasetStateError)
+
+
+def _command(args) -> int:
+    from pipeline.safety import check_rendering
+
+    overrides = parse_overrides(args.options)
+    check_rendering()  # before the options: their checks import the worlds
+    if args.command == "eval":
+        return _eval(overrides, args.json)
+    if args.command == "compare":
+        from pipeline.compare import compare, compare_options
+
+        options = compare_options(overrides)  # every run is checked before any trains
+        print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
+        return 0
+    run = _open_run(args, overrides)
     print(f"run directory: {run.path}", file=sys.stderr)
     from pipeline.families import train
 
@@ -88,8 +115,8 @@ def _open_run(args, overrides):
     from pipeline.rundir import RunDir
 
     if args.resume:
-        return RunDir.resume(args.resume, overrides)
-    return RunDir.create(make_config(args.algo, overrides))
+        return RunDir.resume(args.resume, overrides, algo=args.algo)
+    return RunDir.create(make_config(args.algo or "mindagger", overrides))
 
 
 def _eval(overrides: dict, as_json: bool) -> int:

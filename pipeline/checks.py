@@ -3,9 +3,9 @@
 Every leaf that applies to the run's algorithm is checked for its type's sanity (no NaN or
 infinity in any float), its choices and its declared range; then the checks that involve
 several leaves or the machine: a budget is set, suites exist, layout indices exist, the node
-count fits the machine, replay sizes are ordered, the learner device exists, the logger's
-package is installed. Each failure is one :class:`ConfigError` line naming key, value and
-what is allowed.
+count fits the machine, replay sizes are ordered, the run stays inside ``log.runs_dir``, the
+learner device exists, the logger's package is installed. Each failure is one
+:class:`ConfigError` line naming key, value and what is allowed.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ def validate(config) -> None:
     _check_world(config)
     _check_nodes(config)
     _check_family(config)
+    _check_paths(config.log)
     _check_device(config.device)
     _check_logger(config.log.logger)
 
@@ -139,6 +140,17 @@ def observed_size(config) -> tuple[int, int]:
     """(H, W) of the pixels the network sees, after the crop."""
     h, w = config.world.image_size
     return (h - h // 2 if config.world.crop_bottom else h), w
+
+
+def _check_paths(log) -> None:
+    """A run stays inside ``log.runs_dir``: no ``..`` there, a plain folder name as run_name."""
+    if ".." in Path(log.runs_dir).parts:
+        _fail("log.runs_dir", log.runs_dir, "give the folder without '..' (an absolute path "
+              "if it lies above this one)")
+    name = log.run_name
+    if name and (name in (".", "..") or "/" in name or "\\" in name or name != name.strip()):
+        _fail("log.run_name", name, "give a plain folder name (no '/', no '..', no leading or "
+              "trailing spaces); the run is made inside log.runs_dir")
 
 
 def _check_device(device: str) -> None:

@@ -13,5 +13,8 @@ FAMILIES = {"imitation": "pipeline.imitation", "rl": "pipeline.rl"}
 def train(run) -> dict:
     """Train ``run`` (a :class:`~pipeline.rundir.RunDir`) until its budget is spent; the last
     metrics row."""
+    from pipeline.safety import stops_on_full_disk
+
     loop = importlib.import_module(FAMILIES[algorithm(run.config.algo).family])
-    return loop.train(run)
+    with stops_on_full_disk(run.path):  # one line naming the run directory, not a traceback
+        return loop.train(run)

@@ -15,7 +15,10 @@ updates), the cosine learning rate, one checkpoint layout (``policy`` + ``optimi
 ``counters`` + ``family``) and ``policy.pt``, training scalars to the logger every
 ``log.every_updates`` updates, evaluation in its own process on a snapshot of the weights
 (:class:`pipeline.evaluator.Evaluator`: the learner never waits for it), the metrics rows,
-figures and videos, and the progress bar.
+figures and videos, and the progress bar. Fail-safe (:mod:`pipeline.safety`): the loops step
+through :func:`~pipeline.safety.guarded_step` with ``h.nonfinite`` (a finite loss and gradient
+norm only, ``optim.nonfinite``), a checkpoint holding NaN or infinity is never written, and a
+full disk stops the run with one line while the last checkpoint stays intact.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ import time
 
 import torch
 
-from pipeline import parts
+from pipeline import parts, safety
+from pipeline.errors import ConfigError
 from pipeline.reporting import figures
 from pipeline.reporting.progress import Progress
 from pipeline.rundir import RunDir
@@ -73,7 +77,9 @@ class Harness:
             torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
         self.counters = {"learner_updates": 0, "wall_seconds": 0.0, "evaluations": 0,
                          "weight_pushes": 0, "frames": 0, "agent_runs": 0,
-                         "frames_to_50pct": math.nan, "updates_to_50pct": math.nan}
+                         "frames_to_50pct": math.nan, "updates_to_50pct": math.nan,
+                         "nonfinite_skips": 0}
+        self.nonfinite = safety.NonFinite(cfg.optim.nonfinite, self.counters, run.path)
         self._row_means, self._log_means = RunningMeans(), RunningMeans()
         self._session_start = time.monotonic()
         self._logger = None
@@ -97,22 +103,46 @@ class Harness:
         state = self.run.load_checkpoint()
         if state is None:
             return None
-        network.load_state_dict(state["policy"])
-        optimiser.load_state_dict(state["optimiser"])
+        try:
+            network.load_state_dict(state["policy"])
+            optimiser.load_state_dict(state["optimiser"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ConfigError(f"RESUME: {self.run.checkpoint_path} does not fit this run's "
+                              f"network and optimiser ({first}); it belongs to another run: "
+                              "restore the run's own checkpoint or remove it") from None
         self.counters.update(state["counters"])
         return state["family"]
 
-    def checkpoint(self) -> None:
-        """``checkpoints/last.pt`` (one layout for every family) and ``policy.pt``."""
+    def checkpoint(self) -> bool:
+        """``checkpoints/last.pt`` (one layout for every family; the one it replaces becomes
+        ``previous.pt``) and ``policy.pt``. False, and only the stores' cursors written, when
+        the weights or the optimiser hold NaN or infinity or a step made them overflow;
+        :class:`RunStopped` when the disk lacks room."""
         s = self._session
         self.counters["wall_seconds"] = self.elapsed()
         self._session_start = time.monotonic()
-        family = s["state"]()
+        room = sum(p.stat().st_size for p in (self.run.checkpoint_path, self.run.policy_path)
+                   if p.exists())
+        safety.check_space(self.run.path, room + 2**20, "before writing a checkpoint")
+        family = s["state"]()  # the stores' cursors in any case: what was collected is kept
         weights = {k: v.detach().cpu() for k, v in s["network"].state_dict().items()}
-        self.run.save_checkpoint({"policy": weights, "optimiser": s["optimiser"].state_dict(),
+        optimiser = s["optimiser"].state_dict()
+        if self.nonfinite.tainted or not safety.all_finite(weights, optimiser["state"]):
+            self.nonfinite.tainted = True
+            return False
+        self.run.save_checkpoint({"policy": weights, "optimiser": optimiser,
                                   "counters": dict(self.counters), "family": family})
         kind, options = parts.network_spec(self.config)
         self.run.save_policy(kind, options, weights, {"counters": dict(self.counters)})
+        return True
+
+    def _checkpoint_or_stop(self) -> None:
+        if not self.checkpoint():
+            raise self.nonfinite.stopped(
+                f"the weights or their statistics hold NaN or infinity at learner update "
+                f"{self.counters['learner_updates']}", "no checkpoint was written from them",
+                "start a new run with a lower optim.lr")
 
     # -- budget ---------------------------------------------------------------------------------
     def elapsed(self) -> float:
@@ -183,7 +213,13 @@ class Harness:
                 nodes.shutdown()
                 if self._evaluator is not None:
                     self._evaluator.close()
-                self.checkpoint()
+                try:
+                    if finished:
+                        self._checkpoint_or_stop()
+                    else:  # the exception on its way out says why
+                        self.checkpoint()
+                finally:
+                    self._close_logger()
 
     def step(self, train: dict | None = None) -> None:
         """Once per loop iteration: log, collect finished evaluations, start a due one."""
@@ -223,7 +259,7 @@ class Harness:
         self.counters["evaluations"] = index + 1
         self._last_eval = self._submitted = time.monotonic()
         self._last_eval_updates = self.counters["learner_updates"]
-        self.checkpoint()
+        self._checkpoint_or_stop()
         return tag, video
 
     def _submit_evaluation(self) -> bool:
@@ -262,7 +298,8 @@ class Harness:
         row = {**tag, "eval_seconds": round(time.monotonic() - self._submitted, 1),
                "eval_lag_updates": c["learner_updates"] - tag["learner_updates"],
                "frames_to_50pct": c["frames_to_50pct"],
-               "updates_to_50pct": c["updates_to_50pct"], **self._row_means.take(self._session["train_keys"]),
+               "updates_to_50pct": c["updates_to_50pct"], "nonfinite_skips": c["nonfinite_skips"],
+               **self._row_means.take(self._session["train_keys"]),
                **{k: float(v) for k, v in metrics.items()}}
         if self.config.family == "imitation":
             row.pop("frames_to_50pct")
@@ -280,6 +317,12 @@ class Harness:
 
         self._logger = loggers.make_logger(self.config.log.logger, self.run.path / "logs")
         loggers.log_hparams(self._logger, self.config.to_dict())
+
+    def _close_logger(self) -> None:
+        """Its files closed: a write that failed (a full disk) is not retried at exit."""
+        from pipeline.reporting import loggers
+
+        loggers.close_logger(self._logger)
 
     def _log_train(self) -> None:
         from pipeline.reporting import loggers

@@ -7,7 +7,8 @@ order of :func:`train`:
 
 1. build: network, optimiser, NLL loss, dataset (reopened on resume), mixture policy, nodes;
 2. until the budget is spent: check the nodes, one learner update on a dataset sample (cosine
-   learning rate), push the weights every ``optim.updates_per_push`` updates, ``h.step``; after
+   learning rate; a non-finite loss or gradient never steps: :func:`pipeline.safety.guarded_step`),
+   push the weights every ``optim.updates_per_push`` updates, ``h.step``; after
    ``nodes.collect_fraction`` of the budget the nodes stop and the learner trains on the
    aggregated dataset alone;
 3. the harness ends the session: final evaluation, node shutdown, checkpoint.
@@ -18,13 +19,16 @@ from __future__ import annotations
 import torch
 
 from collectors import make_dataset
-from collectors.dataset import label_shares, save_dataset
+from collectors.dataset import dataset_runs, label_shares, save_dataset
+from collectors.store import DatasetStateError
 from losses import NLLLoss, make_seed000_policy
 from pipeline import parts
 from pipeline.augment import colour_jitter, mirror_half, random_shift
 from pipeline.checks import observed_size
+from pipeline.errors import ConfigError
 from pipeline.harness import Harness
 from pipeline.rundir import RunDir
+from pipeline.safety import guarded_step
 
 
 def train(run: RunDir) -> dict:
@@ -37,8 +41,9 @@ def train(run: RunDir) -> dict:
     family = h.restore(net, optimiser)
     if family is not None:
         schedule.load_state_dict(family["schedule"])
-    dataset = make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
-                           capacity=cfg.replay.capacity, seed=cfg.seed)
+    dataset = _open_dataset(cfg, run, write_filter, family)
+    # after a kill -9 the dataset holds runs finished after the checkpoint: count them too
+    schedule.runs.copy_(torch.maximum(schedule.runs, dataset_runs(dataset)))
     acting = h.acting_copy(net)
     policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(acting)
     nodes = parts.agent_nodes(cfg, policy, dataset, seed=cfg.seed + h.counters["evaluations"])
@@ -86,9 +91,9 @@ def train(run: RunDir) -> dict:
             colour_jitter(batch, cfg.net.jitter, augment_rng)
             out = loss(batch)
             lr = h.apply_learning_rate(optimiser)
-            optimiser.zero_grad(set_to_none=True)
-            out["loss_nll"].backward()
-            optimiser.step()
+            if guarded_step(h.nonfinite, optimiser, net.parameters(), out["loss_nll"]) is None:
+                h.step()  # a non-finite batch skipped (optim.nonfinite=skip)
+                continue
             h.counters["learner_updates"] += 1
             if h.counters["learner_updates"] % cfg.optim.updates_per_push == 0 and nodes.collecting:
                 h.sync(acting, net)
@@ -97,3 +102,13 @@ def train(run: RunDir) -> dict:
             h.step({"loss_nll": out["loss_nll"], "accuracy": out["accuracy"], "lr": lr})
     return h.last_row
 
+
+def _open_dataset(cfg, run: RunDir, write_filter, family: dict | None):
+    """The run's dataset, reopened on resume; a missing or damaged state file is a
+    :class:`~pipeline.errors.ConfigError` naming it (never an empty dataset)."""
+    try:
+        return make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
+                            capacity=cfg.replay.capacity, seed=cfg.seed,
+                            expected_size=(family or {}).get("dataset_size", 0))
+    except DatasetStateError as err:
+        raise ConfigError(f"RESUME: {err}") from None

@@ -3,7 +3,9 @@
 
 A learner owns its network, loss and optimiser. :meth:`learn` takes one worker batch and
 returns the training scalars of the updates it made (``None`` when it only stored the batch);
-:meth:`state` / :meth:`load_state` are its part of the checkpoint (plain data).
+:meth:`state` / :meth:`load_state` are its part of the checkpoint (plain data). Every step goes
+through :func:`pipeline.safety.guarded_step` (clipped to ``optim.max_grad_norm``): a batch with a
+non-finite loss or gradient stops the run or, with ``optim.nonfinite=skip``, is dropped.
 
 * :class:`DQNLearner` (``dqn``, seed 002): the batch goes into the frame-once replay; after
   ``replay.min_size`` transitions, ``replay.updates_per_batch`` TD steps on uniform samples
@@ -19,15 +21,7 @@ import torch
 
 from pipeline import parts
 from pipeline.checks import observed_size
-
-
-def clipped_step(optimiser, parameters, loss: torch.Tensor, max_norm: float) -> float:
-    """Backward, clip the gradient norm, step; the norm before clipping."""
-    optimiser.zero_grad(set_to_none=True)
-    loss.backward()
-    norm = torch.nn.utils.clip_grad_norm_(parameters, max_norm)
-    optimiser.step()
-    return float(norm)
+from pipeline.safety import check_space, guarded_step
 
 
 class DQNLearner:
@@ -48,6 +42,7 @@ class DQNLearner:
         self.optimiser = parts.make_optimiser(cfg, self.network.parameters())
         self.replay = FrameReplay(run_path / "replay", observed_size(cfg), cfg.replay.capacity,
                                   seed=cfg.seed)
+        self.run_path = run_path
         self._egreedy = None
 
     def attach(self, policy) -> None:
@@ -63,25 +58,32 @@ class DQNLearner:
 
     def learn(self, batch) -> list[dict]:
         cfg = self.cfg
+        # a memmap write on a full disk would kill this process (SIGBUS): stop cleanly first
+        check_space(self.run_path, 2 * batch.numel() * (self.replay.frame_bytes + 64) + 2**20,
+                    "before writing to the replay")
         self.replay.extend(batch)
         self._egreedy.eps.fill_(self.epsilon())
         out = []
         if len(self.replay) >= cfg.replay.min_size:
             for _ in range(cfg.replay.updates_per_batch):
-                out.append(self.update())
+                scalars = self.update()
+                out += [scalars] if scalars is not None else []
                 if self.h.budget_fraction() >= 1.0:
                     break
         return out  # epsilon changed at least: the loop pushes it with the weights
 
-    def update(self) -> dict:
+    def update(self) -> dict | None:
+        """One TD step; None when the batch was non-finite and skipped."""
         cfg = self.cfg
         self.network.train()
         sample = self.replay.sample(cfg.optim.batch_size, gamma=cfg.loss.gamma,
                                     n_steps=cfg.loss.n_steps).to(self.h.device)
         out = self.loss(sample)
         self.h.apply_learning_rate(self.optimiser)
-        norm = clipped_step(self.optimiser, self.network.parameters(), out["loss"],
-                            cfg.optim.max_grad_norm)
+        norm = guarded_step(self.h.nonfinite, self.optimiser, self.network.parameters(),
+                            out["loss"], cfg.optim.max_grad_norm)
+        if norm is None:
+            return None
         self.updater.step()
         self.h.counters["learner_updates"] += 1
         return {"loss": out["loss"], "grad_norm": norm, "td_error": sample.get("td_error")}
@@ -141,17 +143,21 @@ class ActorCriticLearner:
             data.set("advantage", (advantage - advantage.mean()) / advantage.std().clamp_min(1e-6))
         mean, out = float(advantage.mean()), []
         for _ in range(cfg.onpolicy.epochs):
-            out.append({**self.update(data), "advantage_mean": mean})
+            scalars = self.update(data)
+            out += [{**scalars, "advantage_mean": mean}] if scalars is not None else []
             if self.h.budget_fraction() >= 1.0:
                 break
         return out
 
-    def update(self, data) -> dict:
+    def update(self, data) -> dict | None:
+        """One epoch's step; None when the batch was non-finite and skipped."""
         out = self.loss(data)
         total = sum(v for k, v in out.items() if k.startswith("loss_"))
         self.h.apply_learning_rate(self.optimiser)
-        norm = clipped_step(self.optimiser, self.network.parameters(), total,
+        norm = guarded_step(self.h.nonfinite, self.optimiser, self.network.parameters(), total,
                             self.cfg.optim.max_grad_norm)
+        if norm is None:
+            return None
         self.h.counters["learner_updates"] += 1
         return {**{k: out[k] for k in self.TRAIN_KEYS if k in out}, "grad_norm": norm}
 

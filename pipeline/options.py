@@ -96,6 +96,9 @@ class Nodes:
                              "the reverse), in the nodes and in evaluation: it removes two-step "
                              "left/right cycles (pi_t does it in 3 of 3,840 steps)",
                              algos=IMITATION)
+    stall_seconds: float = _opt(60.0, "a node that takes no env step for this long while it has "
+                                "work is reported as hung (its id, layout and last step) and "
+                                "stopped; the run ends and can be resumed", lo=0, lo_open=True)
 
 
 @dataclass
@@ -144,6 +147,10 @@ class Optim:
     updates_per_push: int = _opt(25, "learner updates between two weight pushes to the nodes",
                                  algos=IMITATION, lo=1)
     threads: int = _opt(1, "torch threads of the learner process", lo=1, hi=256)
+    nonfinite: str = _opt("stop", "a batch whose loss or gradient norm is NaN or infinite: "
+                          "'stop' ends the run before the step (last.pt keeps finite weights), "
+                          "'skip' drops the batch and counts it (nonfinite_skips)",
+                          choices=("stop", "skip"))
 
 
 @dataclass
@@ -156,6 +163,10 @@ class Replay:
                          lo=1)
     updates_per_batch: int = _opt(4, "learner updates per collected worker batch", algos=DQN,
                                   lo=1)
+    disk_check: str = _opt("refuse", "before a run starts: 'refuse' it when its dataset or "
+                           "replay (capacity x bytes per state) and 64 MiB for checkpoints "
+                           "exceed the free space in its folder, 'warn' only warns",
+                           choices=("refuse", "warn"))
 
 
 @dataclass
@@ -291,7 +302,8 @@ class Config:
 #: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
 RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
              "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
-             "nodes.nice", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device")
+             "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
+             "optim.nonfinite", "replay.disk_check")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "seed", "device")

@@ -98,7 +98,8 @@ def agent_nodes(cfg, policy, dataset, seed: int):
     if cfg.deterministic:
         return SyncAgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed,
                               updates_per_turn=cfg.nodes.updates_per_turn)
-    return AgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed, worker_nice=cfg.nodes.nice)
+    return AgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed, worker_nice=cfg.nodes.nice,
+                      stall_seconds=cfg.nodes.stall_seconds)
 
 
 def rl_nodes(cfg, policy, seed: int, run_dir):
@@ -111,7 +112,8 @@ def rl_nodes(cfg, policy, seed: int, run_dir):
                "frames_per_batch": cfg.nodes.frames_per_batch}
     if cfg.deterministic:
         return SyncRLNodes(world_factory(cfg), policy, **options)
-    return RLNodes(world_factory(cfg), policy, worker_nice=cfg.nodes.nice, **options)
+    return RLNodes(world_factory(cfg), policy, worker_nice=cfg.nodes.nice,
+                   stall_seconds=cfg.nodes.stall_seconds, **options)
 
 
 # -- networks ---------------------------------------------------------------------------------

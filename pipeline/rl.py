@@ -7,7 +7,8 @@ loop is the same for all three. Reading order of :func:`train`:
    an acting copy of the network, the collector workers (:class:`collectors.rl_nodes.RLNodes`);
 2. for each worker batch: log finished training episodes (``episodes.csv``), count frames,
    record the policy lag, ``learner.learn(batch)``; when it updated, push the weights;
-   ``h.step``; stop when the budget is spent;
+   ``h.step``; stop when the budget is spent (also while no batch comes: the loop looks at
+   the budget every ``WAIT_SECONDS``, and the nodes' watchdog reports a dead or hung worker);
 3. the harness ends the session: final evaluation, worker shutdown, checkpoint.
 """
 
@@ -24,6 +25,9 @@ from pipeline.harness import Harness
 from pipeline.learners import LEARNERS
 from pipeline.reporting.episodes import EpisodeLog
 from pipeline.rundir import RunDir
+
+#: While no worker batch comes, the loop looks at its budget this often (seconds).
+WAIT_SECONDS = 1.0
 
 
 def train(run: RunDir) -> dict:
@@ -56,9 +60,12 @@ def train(run: RunDir) -> dict:
 
     with h.session(nodes, policy, learner.network, learner.optimiser, state=learner.state,
                    columns=columns, train_keys=learner.TRAIN_KEYS):
-        for batch in nodes.batches():
+        for batch in nodes.batches(idle=WAIT_SECONDS):
             if h.done():  # e.g. a resumed run whose budget is already spent
                 break
+            if batch is None:  # no worker batch for a while (the nodes were checked)
+                h.step()
+                continue
             episodes.add(batch, h.counters["frames"])
             h.counters["frames"] += batch.numel()
             lags.append(nodes.lag(batch).float())

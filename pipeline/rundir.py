@@ -6,20 +6,33 @@ Layout::
     metrics.csv          one row per evaluation (pipeline.reporting.figures)
     policy.pt            the network: state dict + what rebuilds it (torch.load weights_only)
     checkpoints/last.pt  one layout for every family: policy, optimiser, counters, family state
+    checkpoints/previous.pt  the checkpoint before (kept when last.pt is replaced)
     logs/                the TorchRL logger's output (csv, tensorboard, wandb, mlflow)
     dataset/ | replay/   the MinDagger dataset (imitation) | DQN's frame replay
     episodes.csv         reinforcement learning: one row per training episode
     nodes/, videos/, figures/
+    .lock                held (flock) by the one process training the run; holds its pid
 
 :meth:`RunDir.create` starts a run, :meth:`RunDir.resume` continues one (only
 :data:`~pipeline.options.RESUMABLE` options may change; ``config.json`` is rewritten with the
-effective values), :meth:`RunDir.read` opens one read-only (evaluation: nothing is written).
+effective values), :meth:`RunDir.read` opens one read-only (evaluation: nothing is written,
+nothing is locked, so it works while the run trains).
+
+Fail-safe: both writers lock the directory for the life of the process (a second one is refused
+with the holder's pid; the kernel drops the lock of a killed process) and check rendering and
+free space first (:func:`pipeline.safety.preflight`); ``config.json``, checkpoints and
+``policy.pt`` are written to a temporary file, fsynced and renamed; a resume drops a
+half-written last line of ``metrics.csv`` / ``episodes.csv``; a damaged, foreign or crafted file
+is refused with one :class:`ConfigError` line naming it and the fix.
 """
 
 from __future__ import annotations
 
+import fcntl
+import io
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -30,6 +43,11 @@ from pipeline.config import reopen_config
 from pipeline.options import EVAL_OVERRIDES, RESUMABLE, Config
 
 POLICY_FORMAT = "mindagger-policy/1"
+CHECKPOINT_KEYS = ("policy", "optimiser", "counters", "family")
+#: Files a resume repairs when their last line was cut short (a kill or a full disk mid-write).
+CSV_FILES = ("metrics.csv", "episodes.csv")
+#: Lock files this process holds: resolved run directory -> open descriptor.
+_HELD: dict[str, int] = {}
 
 
 class RunDir:
@@ -38,26 +56,45 @@ class RunDir:
     def __init__(self, path: str | Path, config: Config, writable: bool = True):
         self.path, self.config, self.writable = Path(path), config, writable
         if writable:
+            hold_lock(self.path)
             for sub in ("checkpoints", "videos", "figures", "logs"):
                 (self.path / sub).mkdir(parents=True, exist_ok=True)
 
     @classmethod
     def create(cls, config: Config) -> "RunDir":
-        name = config.log.run_name or f"{config.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
-        path = Path(config.log.runs_dir) / name
-        if (path / "config.json").exists():
-            raise ConfigError(f"run directory {path} already holds a run; resume it with "
-                              f"RESUME={path} or choose another log.run_name")
-        path.mkdir(parents=True, exist_ok=True)
-        (path / "config.json").write_text(config.to_json())
-        return cls(path, config)
+        from pipeline.safety import preflight, stops_on_full_disk
+
+        preflight(config, config.log.runs_dir)  # before any folder is made
+        path = _new_folder(config)
+        with stops_on_full_disk(path):
+            hold_lock(path)
+            if (path / "config.json").exists():
+                raise ConfigError(f"run directory {path} already holds a run; resume it with "
+                                  f"RESUME={path} or choose another log.run_name")
+            write_atomic(path / "config.json", config.to_json().encode())
+            return cls(path, config)
 
     @classmethod
-    def resume(cls, path: str | Path, overrides: dict | None = None) -> "RunDir":
-        config = reopen_config(read_config(path), overrides, RESUMABLE,
-                               source=str(Path(path) / "config.json"))
-        (Path(path) / "config.json").write_text(config.to_json())
-        return cls(path, config)
+    def resume(cls, path: str | Path, overrides: dict | None = None,
+               algo: str | None = None) -> "RunDir":
+        """Continue the run at ``path``; ``algo`` (the command line's ``--algo``, if given)
+        must be the run's."""
+        from pipeline.safety import preflight, stops_on_full_disk
+
+        path = Path(path)
+        saved = read_config(path)
+        if algo and isinstance(saved, dict) and saved.get("algo") not in (None, algo):
+            raise ConfigError(f"{path / 'config.json'} is a run of --algo {saved['algo']}, not "
+                              f"--algo {algo}; drop --algo or give --algo {saved['algo']} (make "
+                              f"train ALGO={saved['algo']} RESUME={path}) to resume it")
+        config = reopen_config(saved, overrides, RESUMABLE, source=str(path / "config.json"))
+        preflight(config, path, resuming=True)
+        hold_lock(path)  # before anything is written
+        with stops_on_full_disk(path):
+            for name in CSV_FILES:
+                repair_csv(path / name)
+            write_atomic(path / "config.json", config.to_json().encode())
+            return cls(path, config)
 
     @classmethod
     def read(cls, path: str | Path, overrides: dict | None = None) -> "RunDir":
@@ -72,6 +109,10 @@ class RunDir:
         return self.path / "checkpoints" / "last.pt"
 
     @property
+    def previous_path(self) -> Path:
+        return self.path / "checkpoints" / "previous.pt"
+
+    @property
     def policy_path(self) -> Path:
         return self.path / "policy.pt"
 
@@ -80,28 +121,39 @@ class RunDir:
         return self.path / "metrics.csv"
 
     def save_checkpoint(self, state: dict) -> None:
-        """Write atomically: a crash mid-write leaves the previous checkpoint intact."""
-        _atomic_save(state, self.checkpoint_path)
+        """Write atomically; the checkpoint it replaces becomes ``previous.pt``."""
+        write_atomic(self.checkpoint_path, _serialise(state), keep=self.previous_path)
 
     def load_checkpoint(self) -> dict | None:
-        """The last checkpoint, loaded with ``weights_only=True`` (tensors and plain data)."""
-        if not self.checkpoint_path.exists():
-            return None
-        return _load(self.checkpoint_path, "RESUME")
+        """The last checkpoint, loaded with ``weights_only=True`` (tensors and plain data);
+        ``previous.pt`` where a crash came between its two renames and left no ``last.pt``."""
+        path = self.checkpoint_path
+        if not path.exists():
+            if not self.previous_path.exists():
+                return None
+            path = self.previous_path
+        state = _load(path, "RESUME", f"replace it with {self.previous_path.name} (the "
+                      f"checkpoint before: mv {self.previous_path} {path}) or remove it")
+        if not isinstance(state, dict) or not set(CHECKPOINT_KEYS) <= set(state):
+            raise ConfigError(f"RESUME: {path} is not a mindagger checkpoint (it lacks "
+                              f"{', '.join(CHECKPOINT_KEYS)}); remove it or restore the file")
+        return state
 
     def save_policy(self, kind: str, options: dict, state_dict: dict, extra: dict) -> None:
         """``policy.pt``: the network's state dict and what rebuilds it (plain data only)."""
-        _atomic_save({"format": POLICY_FORMAT, "algo": self.config.algo, "network": kind,
-                      "network_options": options, "state_dict": state_dict,
-                      "config": self.config.to_dict(), **extra}, self.policy_path)
+        write_atomic(self.policy_path, _serialise(
+            {"format": POLICY_FORMAT, "algo": self.config.algo, "network": kind,
+             "network_options": options, "state_dict": state_dict,
+             "config": self.config.to_dict(), **extra}))
 
     def load_policy(self) -> dict:
         if not self.policy_path.exists():
             raise ConfigError(f"{self.policy_path} does not exist: the run saved no policy yet "
                               "(it is written at each evaluation and at the end)")
-        payload = _load(self.policy_path, "RUN")
-        if payload.get("format") != POLICY_FORMAT:
-            raise ConfigError(f"{self.policy_path} is not a {POLICY_FORMAT} file")
+        payload = _load(self.policy_path, "RUN", "resume the run to write it again")
+        if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
+            raise ConfigError(f"{self.policy_path} is not a {POLICY_FORMAT} file; resume the "
+                              "run to write it again")
         return payload
 
 
@@ -113,20 +165,111 @@ def read_config(path: str | Path) -> dict:
     try:
         return json.loads(file.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{file} is not valid JSON ({err}); the run directory is damaged") \
-            from None
+        raise ConfigError(f"{file} is not valid JSON ({err}); the run directory is damaged: "
+                          "restore config.json or start a new run") from None
 
 
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(obj, tmp)
+# -- locking ----------------------------------------------------------------------------------
+def hold_lock(path: Path) -> None:
+    """Hold ``path/.lock`` exclusively for the life of this process (again: a no-op); a
+    :class:`ConfigError` naming the holder's pid when another process holds it."""
+    key = str(Path(path).resolve())
+    if key in _HELD:
+        return
+    fd = os.open(Path(path) / ".lock", os.O_RDWR | os.O_CREAT, 0o644)  # not inherited
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise ConfigError(f"run directory {path} is in use by process {holder} (a train or "
+                          "RESUME of this run); wait for it to end or stop it, then try again; "
+                          "pipeline eval works meanwhile") from None
+    except OSError as err:  # a file system without locks (some network mounts)
+        print(f"warning: {Path(path) / '.lock'} cannot be locked here ({err.strerror}); make "
+              "sure no other process trains this run", file=sys.stderr)
+    try:
+        os.pwrite(fd, f"{os.getpid():>10}\n".encode(), 0)  # fixed width: never truncated
+    except OSError:
+        pass  # a full disk: the lock holds without the pid
+    _HELD[key] = fd
+
+
+def release_lock(path: Path) -> None:
+    """Let another process train the run at ``path`` (the lock is otherwise held to exit)."""
+    fd = _HELD.pop(str(Path(path).resolve()), None)
+    if fd is not None:
+        os.close(fd)
+
+
+def _new_folder(config: Config) -> Path:
+    """``log.run_name`` under ``log.runs_dir``, or a fresh ``<algo>-<time>[-k]`` folder
+    (made exclusively, so two runs started in one second get two folders)."""
+    parent = Path(config.log.runs_dir)
+    if config.log.run_name:
+        path = parent / config.log.run_name
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+    base = f"{config.algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+    parent.mkdir(parents=True, exist_ok=True)
+    for k in range(1, 1000):
+        path = parent / (base if k == 1 else f"{base}-{k}")
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+    raise ConfigError(f"{parent} holds {base} to {base}-999; set log.run_name")
+
+
+# -- files ------------------------------------------------------------------------------------
+def write_atomic(path: Path, data: bytes, keep: Path | None = None) -> None:
+    """``data`` to ``path`` through ``path.tmp`` (written, fsynced, renamed): a crash or a full
+    disk mid-write leaves the old file as it was; ``keep``: where the old file goes first."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if keep is not None and path.exists():
+        os.replace(path, keep)
     os.replace(tmp, path)
+    folder = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(folder)  # the renames themselves survive a power cut
+    finally:
+        os.close(folder)
 
 
-def _load(path: Path, what: str):
+def repair_csv(path: Path) -> bool:
+    """Drop a half-written last line of ``path`` (no final newline); whether it did."""
+    if not path.exists() or path.stat().st_size == 0:
+        return False
+    with open(path, "rb+") as f:
+        f.seek(-1, os.SEEK_END)
+        if f.read(1) == b"\n":
+            return False
+        f.seek(0)
+        data = f.read()
+        f.truncate(data.rfind(b"\n") + 1)
+    print(f"note: dropped the half-written last line of {path}", file=sys.stderr)
+    return True
+
+
+def _serialise(obj) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def _load(path: Path, what: str, fix: str):
     try:
         return torch.load(path, weights_only=True, map_location="cpu")
     except Exception as err:  # truncated, corrupt or crafted: never unpickle code
         raise ConfigError(f"{what}: {path} cannot be loaded as plain tensors and data "
-                          f"({type(err).__name__}); it is damaged or not written by mindagger") \
-            from None
+                          f"({type(err).__name__}): it is damaged or not written by mindagger; "
+                          f"{fix}") from None

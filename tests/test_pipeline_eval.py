@@ -178,7 +178,7 @@ def test_bad_input_is_rejected_with_the_fix():
         evaluate(world(), forward_policy(), layouts=[0, 10])
     with pytest.raises(ValueError, match="layouts is empty"):
         evaluate(world(), forward_policy(), layouts=[])
-    with pytest.raises(TypeError, match="unknown option"):
+    with pytest.raises(TypeError, match="unexpected keyword argument .imagesize.*known options"):
         evaluate(WorldFactory("course-test", "static", {**TINY, "imagesize": (8, 8)}),
                  forward_policy())
 

@@ -124,6 +124,20 @@ def make_logger(kind: str, log_dir, exp_name: str = "train", **kwargs):
                                 f"`.venv/bin/pip install {' '.join(REQUIRES[kind])}`") from err
 
 
+def close_logger(logger) -> None:
+    """Close the files the csv logger keeps open (it reopens them on its next write); a flush
+    that fails there (a full disk) is dropped, not retried when the process exits."""
+    files = getattr(getattr(logger, "experiment", None), "files", None)
+    if not isinstance(files, dict):
+        return
+    while files:
+        _, f = files.popitem()
+        try:
+            f.close()
+        except OSError:
+            pass
+
+
 def _kind_of(logger) -> str | None:
     from torchrl.record.loggers import CSVLogger, MLFlowLogger, TensorboardLogger, WandbLogger
 

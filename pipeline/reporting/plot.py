@@ -7,6 +7,7 @@ stacks panels into the run's figures.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,11 +40,20 @@ def canvas(width: int, height: int) -> np.ndarray:
 
 
 def save_png(path, image: np.ndarray) -> Path:
-    """Write an RGB image as PNG (folder created); returns the path."""
+    """Write an RGB image as PNG (folder created) through a temporary file, so a full disk
+    raises its OSError here (no libpng message) and leaves the previous figure whole."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), np.ascontiguousarray(image[..., ::-1])):
-        raise OSError(f"could not write {path}")
+    ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image[..., ::-1]))
+    if not ok:
+        raise OSError(f"could not encode {path} as PNG")
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        tmp.write_bytes(encoded.tobytes())
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    os.replace(tmp, path)
     return path
 
 

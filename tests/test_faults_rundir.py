@@ -1,0 +1,204 @@
+"""Fail-safe run directories: damaged, foreign and crafted files; one process per run; paths
+that stay inside ``runs_dir``; a broken GL set-up; non-finite losses and weights.
+
+Every fault ends the command with one line on stderr: exit status 2 where nothing was started
+or changed, 1 where a run stopped safely mid-way (it resumes from its last checkpoint).
+"""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from test_pipeline_train import COMMON, FAMILY, tiny_config
+
+from collectors.dataset import dataset_runs, make_dataset
+from pipeline.__main__ import main
+from pipeline.checks import observed_size
+from pipeline.reporting.figures import read_metrics
+from pipeline.rundir import RunDir, release_lock
+
+
+def one_line(capsys, rc, expected_rc, *fragments) -> str:
+    """The command's one error line, checked: exit status, nothing else on stderr."""
+    err = capsys.readouterr().err
+    lines = [l for l in err.strip().splitlines() if not l.startswith(("run directory:", "note:"))]
+    assert rc == expected_rc, err[-3000:]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err[-3000:]
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+    return lines[0]
+
+
+def args_of(algo: str, tmp_path, name: str, **extra) -> list[str]:
+    family = {"dqn": "dqn", "ppo": "ac", "a3c": "ac"}.get(algo, "imitation")
+    options = {**COMMON, **FAMILY[family], "runs_dir": str(tmp_path), "run_name": name,
+               "deterministic": "true", "eval.video": "false", "learner_updates": "6", **extra}
+    return ["train", "--algo", algo, *[f"{k}={v}" for k, v in options.items()]]
+
+
+class Crafted:
+    """A pickle that would create ``path`` when loaded (if anything unpickled code)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
+
+
+# -- damaged, foreign and crafted files ----------------------------------------------------------
+def test_damaged_foreign_and_crafted_files_end_with_one_line_naming_them(tmp_path, capsys):
+    run = RunDir.create(tiny_config(tmp_path, "mindagger"))
+    resume = ["train", "--resume", str(run.path)]
+    for name, text, said in (("empty", "", "not valid JSON"), ("list", "[1, 2]", "no known algo"),
+                             ("half", '{"algo": "ppo", "se', "not valid JSON")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(text)
+        one_line(capsys, main(["train", "--resume", str(tmp_path / name)]), 2, "config.json", said)
+
+    rc = main(["train", "--algo", "dqn", "--resume", str(run.path)])
+    one_line(capsys, rc, 2, "config.json", "--algo mindagger, not --algo dqn", "drop --algo")
+
+    whole = run.path / "whole.pt"
+    torch.save({"policy": {"w": torch.zeros(1000)}, "optimiser": {}, "counters": {}, "family": {}},
+               whole)
+    run.checkpoint_path.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+    one_line(capsys, main(resume), 2, "last.pt", "cannot be loaded", "previous.pt")  # in train()
+    torch.save({"weights": torch.zeros(3)}, run.checkpoint_path)
+    one_line(capsys, main(resume), 2, "last.pt", "not a mindagger checkpoint")
+    torch.save({"policy": {"w": torch.zeros(3)}, "optimiser": {}, "counters": {}, "family": {}},
+               run.checkpoint_path)
+    one_line(capsys, main(resume), 2, "last.pt", "does not fit this run's network")
+
+    marker = tmp_path / "created-by-unpickling"
+    torch.save({"policy": Crafted(marker)}, run.checkpoint_path)
+    one_line(capsys, main(resume), 2, "last.pt", "cannot be loaded")
+    torch.save({"format": Crafted(marker)}, run.policy_path)
+    one_line(capsys, main(["eval", f"RUN={run.path}"]), 2, "policy.pt", "cannot be loaded")
+    assert not marker.exists()
+
+
+def test_a_resume_drops_the_half_written_last_line_of_metrics(tmp_path, capsys):
+    run = RunDir.create(tiny_config(tmp_path, "ppo"))
+    run.metrics_csv.write_text("evaluation,success\n0,0.5\n1,0.")
+    (run.path / "episodes.csv").write_text("frames,return\n10,1.0\n")
+    RunDir.resume(run.path)
+    assert run.metrics_csv.read_text() == "evaluation,success\n0,0.5\n"
+    assert (run.path / "episodes.csv").read_text() == "frames,return\n10,1.0\n"  # whole: kept
+    assert f"dropped the half-written last line of {run.metrics_csv}" in capsys.readouterr().err
+
+
+# -- paths, rendering --------------------------------------------------------------------------
+def test_a_run_cannot_be_placed_outside_runs_dir(tmp_path, capsys):
+    inside = tmp_path / "runs"
+    for key, value in (("run_name", "../escaped"), ("run_name", str(tmp_path / "abs")),
+                       ("run_name", ".."), ("runs_dir", f"{inside}/../..")):
+        extra = {"runs_dir": str(inside), key: value}
+        rc = main(["train", "--algo", "ppo", *[f"{k}={v}" for k, v in extra.items()]])
+        one_line(capsys, rc, 2, f"log.{key}=")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing made, inside or out
+
+
+def test_a_broken_gl_set_up_exits_2_before_any_run_directory(tmp_path):
+    env = {**os.environ, "MUJOCO_GL": "nosuchbackend"}
+    result = subprocess.run([sys.executable, "-m", "pipeline", "train", f"runs_dir={tmp_path}/runs",
+                             "minutes=1"], env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr[-3000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "MUJOCO_GL='nosuchbackend'" in lines[0] and "osmesa" in lines[0]
+    assert not (tmp_path / "runs").exists()
+
+
+# -- one process per run directory -------------------------------------------------------------
+def test_one_process_trains_a_run_directory_and_eval_works_beside_it(tmp_path, capsys):
+    busy = tmp_path / "busy"
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *args_of(
+        "mindagger", tmp_path, "busy", learner_updates="100000", **{"eval.every_updates": "2"})],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (busy / "policy.pt").exists():
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()[-2000:]
+            time.sleep(0.2)
+        for argv in (["train", "--resume", str(busy)], args_of("mindagger", tmp_path, "busy")):
+            one_line(capsys, main(argv), 2, str(busy), f"in use by process {proc.pid}")
+        assert main(["eval", f"RUN={busy}", "episodes=1", "layouts=1", "--json"]) == 0
+        assert '"success"' in capsys.readouterr().out and proc.poll() is None
+        before = json.loads((busy / "dataset" / "state.json").read_text())
+        os.kill(proc.pid, signal.SIGKILL)  # the kernel drops its lock: no stale lock file
+        proc.wait()
+        run = RunDir.resume(busy)
+        release_lock(busy)
+        kept_after_kill(run, before)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def kept_after_kill(run, before: dict) -> None:
+    """Item 9 on a real run killed by SIGKILL: the reopened dataset holds at least every run
+    it had committed before the kill, and every committed row is a rendered frame (never an
+    unwritten, all-zero row)."""
+    cfg = run.config
+    dataset = make_dataset(run.path, observed_size(cfg), capacity=cfg.replay.capacity)
+    assert before["length"] > 0 and len(dataset) >= before["length"]
+    assert dataset_runs(dataset).sum() >= sum(before["runs"]) > 0
+    assert (dataset.column("pixels").flatten(1).sum(1) > 0).all()
+
+
+def test_runs_started_in_one_second_get_their_own_directories(tmp_path):
+    config = tiny_config(tmp_path, "ppo", run_name="")
+    paths = [RunDir.create(config).path for _ in range(3)]
+    assert len(set(paths)) == 3 and all((p / "config.json").exists() for p in paths)
+
+
+# -- non-finite losses and weights ----------------------------------------------------------------
+def _finite(path) -> bool:
+    state = torch.load(path, weights_only=True)
+    tensors = [*state["policy"].values()]
+    for per_param in state["optimiser"]["state"].values():
+        tensors += [v for v in per_param.values() if torch.is_tensor(v)]
+    return all(bool(torch.isfinite(t).all()) for t in tensors if t.is_floating_point())
+
+
+@pytest.mark.parametrize("algo", ["mindagger", "ppo"])
+def test_weights_that_overflow_stop_the_run_and_are_never_checkpointed(tmp_path, capsys, algo):
+    rc = main(args_of(algo, tmp_path, "lr", lr="1e30", **{"eval.every_updates": "1"}))
+    one_line(capsys, rc, 1, "made the weights overflow", "no checkpoint was written", "optim.lr")
+    assert not list((tmp_path / "lr" / "checkpoints").iterdir())
+    assert not (tmp_path / "lr" / "policy.pt").exists()
+
+
+def test_nonfinite_batches_stop_the_run_or_are_skipped_and_counted(tmp_path, capsys):
+    from collectors.frame_replay import FrameReplay
+
+    assert main(args_of("dqn", tmp_path, "q", **{"eval.every_updates": "3"})) == 0
+    run = RunDir.read(tmp_path / "q")
+    replay = FrameReplay(run.path / "replay", observed_size(run.config), run.config.replay.capacity)
+    rows = torch.tensor([5, 20])  # two bad rows in the stored data
+    stored = replay.buffer.storage.get(rows)
+    stored["reward"] = torch.full_like(stored["reward"], math.nan)
+    replay.buffer.storage.set(rows, stored)
+    replay.scalars["reward"][rows] = math.nan
+    replay.save()
+    capsys.readouterr()
+
+    rc = main(["train", "--resume", str(run.path), "learner_updates=14"])
+    one_line(capsys, rc, 1, "non-finite loss", "loss=nan", "before applying it",
+             "previous.pt", "optim.nonfinite=skip")
+    assert _finite(run.checkpoint_path) and _finite(run.previous_path)
+
+    assert main(["train", "--resume", str(run.path), "learner_updates=14",
+                 "optim.nonfinite=skip"]) == 0
+    metrics = read_metrics(run.metrics_csv)
+    assert metrics["learner_updates"][-1] == 14 and metrics["nonfinite_skips"][-1] > 0
+    assert math.isfinite(metrics["train_loss"][-1])  # the skipped batches are not in the means
+    assert _finite(run.checkpoint_path)
+    release_lock(run.path)
