@@ -115,6 +115,18 @@ def test_a_broken_gl_set_up_exits_2_before_any_run_directory(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+
+@pytest.mark.parametrize("algo, store", [("dqn", "replay"), ("mindagger", "dataset")])
+def test_a_damaged_store_state_on_resume_is_one_line(tmp_path, capsys, algo, store):
+    """A run's dataset (imitation) or replay (DQN) state file, damaged: exit 2 naming it."""
+    assert main(args_of(algo, tmp_path, "run")) == 0
+    state = tmp_path / "run" / store / "state.json"
+    assert len(json.loads(state.read_text())) > 1  # a real state, then cut short
+    capsys.readouterr()
+    state.write_text(state.read_text()[:20])
+    rc = main(["train", "--resume", str(tmp_path / "run"), "learner_updates=12"])
+    one_line(capsys, rc, 2, "RESUME", "state.json")
+
 # -- one process per run directory -------------------------------------------------------------
 def test_one_process_trains_a_run_directory_and_eval_works_beside_it(tmp_path, capsys):
     busy = tmp_path / "busy"
