@@ -2,8 +2,10 @@
 
 Importing this package does two things only: it chooses the off-screen GL backend (see
 :mod:`envs.gl`) before dm_control's rendering module is imported, and registers the Gymnasium
-ids ``mindagger/Course-v0`` and ``mindagger/LabMaze-v0`` (``gymnasium.make`` also accepts
-``"envs:mindagger/Course-v0"``, which imports this package first).
+ids ``mindagger/Course-v0``, ``mindagger/LabMaze-v0`` and ``mindagger/BuzzWire-v0`` (seed 002's
+buzz wire, :mod:`envs.buzzwire`; ``gymnasium.make`` also accepts ``"envs:mindagger/Course-v0"``,
+which imports this package first). ``make_env(family="buzzwire", ...)`` builds the buzz wire's
+TorchRL env.
 """
 
 from envs import gl as _gl

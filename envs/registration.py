@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import gymnasium
 
-ENV_IDS = ("mindagger/Course-v0", "mindagger/LabMaze-v0")
+ENV_IDS = ("mindagger/Course-v0", "mindagger/LabMaze-v0", "mindagger/BuzzWire-v0")
 
 
 def register_envs() -> None:
-    """Register `mindagger/Course-v0` and `mindagger/LabMaze-v0` (idempotent)."""
+    """Register `mindagger/Course-v0`, `mindagger/LabMaze-v0` and `mindagger/BuzzWire-v0`
+    (idempotent)."""
     registry = gymnasium.envs.registration.registry
     if "mindagger/Course-v0" not in registry:
         gymnasium.register("mindagger/Course-v0", entry_point="envs.gym_env:NavEnv",
@@ -16,3 +17,6 @@ def register_envs() -> None:
     if "mindagger/LabMaze-v0" not in registry:
         gymnasium.register("mindagger/LabMaze-v0", entry_point="envs.gym_env:NavEnv",
                            kwargs={"family": "labmaze"})
+    if "mindagger/BuzzWire-v0" not in registry:
+        gymnasium.register("mindagger/BuzzWire-v0",
+                           entry_point="envs.buzzwire.interfaces:BuzzWireEnv")

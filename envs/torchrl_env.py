@@ -20,9 +20,11 @@ import operator
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
+
+from envs.task_env import TaskEnv
 
 from envs.actions import NUM_ACTIONS
 from envs.core import NavConfig, NavTask
@@ -30,7 +32,7 @@ from envs.core import NavConfig, NavTask
 _FLAGS = ("success", "death", "collision")
 
 
-class NavTorchEnv(EnvBase):
+class NavTorchEnv(TaskEnv):
     """A mindagger maze as a TorchRL environment (batch size ``[]``).
 
     Args:
@@ -38,6 +40,8 @@ class NavTorchEnv(EnvBase):
         device: torch device of the returned tensors.
         **options: fields of :class:`envs.core.NavConfig`.
     """
+
+    flags = _FLAGS
 
     def __init__(self, seed: int | None = None, device="cpu", **options):
         super().__init__(device=device, batch_size=torch.Size([]))
@@ -68,32 +72,12 @@ class NavTorchEnv(EnvBase):
         self.reward_spec = Unbounded((1,), dtype=torch.float32)
         self.full_done_spec = Composite(done=flag(), terminated=flag(), truncated=flag())
 
-    def _to_tensordict(self, obs: dict, flags: dict) -> TensorDict:
-        out = {key: torch.from_numpy(np.asarray(value)) for key, value in obs.items()}
-        for name in _FLAGS:
-            out[name] = torch.tensor([bool(flags.get(name, False))])
-        return TensorDict(out, batch_size=[], device=self.device)
-
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        out = self._to_tensordict(self.task.reset(), {})
-        false = torch.zeros(1, dtype=torch.bool)
-        out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
-        return out
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         speed = tensordict.get("speed", None)
         speed = float(speed.reshape(-1)[0]) if speed is not None else 1.0
         obs, reward, terminated, truncated, info = self.task.step(
             int(tensordict.get("action")), speed)
-        out = self._to_tensordict(obs, info)
-        out.update({"reward": torch.tensor([reward], dtype=torch.float32),
-                    "done": torch.tensor([terminated or truncated]),
-                    "terminated": torch.tensor([terminated]),
-                    "truncated": torch.tensor([truncated])})
-        return out
-
-    def _set_seed(self, seed: int | None) -> None:
-        self.task.seed(seed)
+        return self._result(obs, reward, terminated, truncated, info)
 
     def select_layout(self, index: int | None) -> None:
         """Fix the layout of the next resets to ``index`` (into ``task.layouts``); ``None``
@@ -116,8 +100,14 @@ class NavTorchEnv(EnvBase):
         return self.task.render_top_down(size)
 
 
-def make_env(seed: int | None = None, device="cpu", **options) -> NavTorchEnv:
+def make_env(seed: int | None = None, device="cpu", **options) -> EnvBase:
     """Build a TorchRL env; ``options`` are :class:`envs.core.NavConfig` fields, e.g.
     ``make_env(family="course", suite="course-train", image_size=(60, 80), textures="random")``.
+    ``family="buzzwire"`` builds seed 002's buzz wire instead (options: the fields of
+    :class:`envs.buzzwire.task.BuzzConfig`, e.g. ``suite="wire-sine-50"``).
     """
+    if options.get("family") == "buzzwire":
+        from envs.buzzwire.interfaces import BuzzWireTorchEnv
+        options.pop("family")
+        return BuzzWireTorchEnv(seed=seed, device=device, **options)
     return NavTorchEnv(seed=seed, device=device, **options)
