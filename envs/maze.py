@@ -11,7 +11,7 @@ from envs import textures
 from envs.actions import COMMANDS
 from envs.experts import cell_centre, cell_of
 from envs.layout import APPLE, WALL, Layout
-from envs.render import Camera
+from envs.render import Camera, TopDown
 from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TILE_KINDS,
                         TOP_DOWN_MAX, WALL_HEIGHT, Capacity, Motion, build_physics)
 
@@ -40,7 +40,7 @@ class Maze:
                                      image_size, motion, fovy)
         self._index()
         self.ego = Camera(self.physics, "ego", *image_size, hidden_groups=(HIDDEN_GROUP, AGENT_GROUP))
-        self._top: Camera | None = None
+        self._top = TopDown(self.physics, TOP_DOWN_MAX, hidden_groups=(HIDDEN_GROUP,))
         self._substeps = max(1, round(motion.control_dt / motion.physics_dt))
         self.layout: Layout | None = None
 
@@ -154,9 +154,4 @@ class Maze:
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
         """A top-down RGB picture of the whole world (agent included)."""
-        if not 8 <= size <= TOP_DOWN_MAX:
-            raise ValueError(f"top-down size {size} must be within 8..{TOP_DOWN_MAX} pixels")
-        if self._top is None or self._top_size != size:
-            self._top_size = size
-            self._top = Camera(self.physics, "top_down", size, size, hidden_groups=(HIDDEN_GROUP,))
-        return self._top.render(False)[0]
+        return self._top.render(size)

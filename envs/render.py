@@ -73,3 +73,29 @@ class Camera:
         # Non-linear [0, 1] depth buffer to metres along the view axis.
         metres = self._near / (1.0 - self._depth[::-1] * (1.0 - self._near / self._far))
         return rgb, metres.astype(np.float32, copy=False)
+
+
+class TopDown:
+    """A world's top-down picture (its ``top_down`` camera), at a size chosen per call; the
+    camera is made again only when the size changes.
+
+    Args:
+        physics: the world's physics.
+        largest: the largest size (the model's off-screen buffer).
+        hidden_groups: geom groups not drawn.
+    """
+
+    def __init__(self, physics, largest: int, hidden_groups=()):
+        self.physics, self.largest, self.hidden_groups = physics, int(largest), hidden_groups
+        self._camera: Camera | None = None
+        self._size = 0
+
+    def render(self, size: int = 320) -> np.ndarray:
+        """RGB ``(size, size, 3)``."""
+        if not 8 <= size <= self.largest:
+            raise ValueError(f"top-down size {size} must be within 8..{self.largest} pixels")
+        if self._camera is None or self._size != size:
+            self._size = size
+            self._camera = Camera(self.physics, "top_down", size, size,
+                                  hidden_groups=self.hidden_groups)
+        return self._camera.render(False)[0]

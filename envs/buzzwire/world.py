@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from envs.render import Camera
+from envs.render import Camera, TopDown
 
 WIRE_RADIUS = 0.004   # metres
 SEGMENT = 0.02        # capsule length of the wire chain
@@ -115,7 +115,7 @@ class BuzzWorld:
         self._wire_geoms = set(self._geoms.tolist())
         self.eye = Camera(self.physics, "eye", *image_size, hidden_groups=(HIDDEN_GROUP,)) \
             if render else None
-        self._top: Camera | None = None
+        self._top = TopDown(self.physics, TOP_DOWN_MAX, hidden_groups=(HIDDEN_GROUP,))
 
     def load(self, points: np.ndarray, finish=None) -> None:
         """Lay the wire chain along ``points`` (N, 2), spaced :data:`SEGMENT` apart, and the
@@ -163,9 +163,4 @@ class BuzzWorld:
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
         """A top-down RGB picture of the whole wire and the loop."""
-        if not 8 <= size <= TOP_DOWN_MAX:
-            raise ValueError(f"top-down size {size} must be within 8..{TOP_DOWN_MAX} pixels")
-        if self._top is None or self._top_size != size:
-            self._top_size = size
-            self._top = Camera(self.physics, "top_down", size, size, hidden_groups=(HIDDEN_GROUP,))
-        return self._top.render(False)[0]
+        return self._top.render(size)
