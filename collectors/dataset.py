@@ -320,8 +320,13 @@ def write_filter_of(buffer: ReplayBuffer) -> WriteFilter | None:
 
 def stored_bytes_per_state(buffer: ReplayBuffer) -> int:
     """Bytes one stored state occupies (sum over the stored columns of one row)."""
-    columns = buffer.storage._storage
-    return sum(t[0].numel() * t.element_size() for t in columns.values(True, True))
+    return row_bytes(buffer.storage._storage)
+
+
+def row_bytes(rows: TensorDictBase) -> int:
+    """Bytes of one row of ``rows`` (e.g. :func:`example_record`: what a dataset will store
+    per state before it is made)."""
+    return sum(t[0].numel() * t.element_size() for t in rows.values(True, True))
 
 
 def _keep_all() -> WriteFilter:

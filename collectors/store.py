@@ -36,6 +36,8 @@ from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage
 from torchrl.data.replay_buffers.writers import RoundRobinWriter
 
+from collectors._worker import write_json
+
 STATE_FILE = "state.json"
 STATE_FORMAT = "mindagger-dataset/1"
 LENGTH, CURSOR, WRITES = 0, 1, 2
@@ -247,10 +249,8 @@ class LedgerWriter(RoundRobinWriter):
 # -- files -------------------------------------------------------------------------------------
 def write_state(path: Path, payload: dict) -> None:
     """Write JSON atomically (temp file, rename); an ``OSError`` names the file and the fix."""
-    tmp = path.with_name(path.name + ".tmp")
     try:
-        tmp.write_text(json.dumps(payload))
-        os.replace(tmp, path)
+        write_json(path, payload)
     except OSError as err:
         raise OSError(err.errno, f"cannot write {path} ({err.strerror}): the disk may be full; "
                       "free space, then RESUME= the run") from None

@@ -62,10 +62,10 @@ def check_rendering() -> None:
     """A :class:`ConfigError` naming ``MUJOCO_GL`` and the fix when off-screen rendering fails."""
     problem = _rendering_problem()
     if problem:
-        fix = ("install Mesa's EGL (apt-get install libegl1 libgl1-mesa-dri) or OSMesa "
-               "(apt-get install libosmesa6) and/or set MUJOCO_GL=egl|osmesa")
+        from envs.gl import FIX
+
         raise ConfigError(f"off-screen rendering fails with MUJOCO_GL="
-                          f"{os.environ.get('MUJOCO_GL', '')!r} ({problem}); {fix}")
+                          f"{os.environ.get('MUJOCO_GL', '')!r} ({problem}); {FIX}")
 
 
 def bytes_per_row(config) -> int:
@@ -74,10 +74,9 @@ def bytes_per_row(config) -> int:
     from pipeline.checks import observed_size
 
     if config.family == "imitation":
-        from collectors.dataset import example_record
+        from collectors.dataset import example_record, row_bytes
 
-        row = example_record(observed_size(config))
-        return sum(t[0].numel() * t.element_size() for t in row.values(True, True))
+        return row_bytes(example_record(observed_size(config)))
     if config.algo == "dqn":
         from collectors.frame_replay import SCALARS
 

@@ -7,7 +7,6 @@ stacks panels into the run's figures.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,13 +46,9 @@ def save_png(path, image: np.ndarray) -> Path:
     ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image[..., ::-1]))
     if not ok:
         raise OSError(f"could not encode {path} as PNG")
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_bytes(encoded.tobytes())
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, path)
+    from pipeline.rundir import write_atomic
+
+    write_atomic(path, encoded.tobytes())
     return path
 
 
