@@ -1,5 +1,8 @@
 """DQN's replay memory: every frame stored once, uint8, in a TorchRL ReplayBuffer on memmap.
 
+The observation is ``pixels`` by default; ``key``/``dtype`` store another one the same way
+(the buzz-wire feature DQN stores its 46 ``features``, float32).
+
 Seed 002 (§4.4.1) could keep only 20,000 image transitions in 16 GB because each stored its
 observation twice (s and s'). Here a row of a :class:`~torchrl.data.LazyMemmapStorage` holds one
 *frame* and the step that led into it:
@@ -49,14 +52,19 @@ class FrameReplay:
 
     Args:
         directory: where the memmap storage and its index live (reopened if saved there).
-        frame_shape: ``(H, W)`` of the uint8 RGB frames.
+        frame_shape: ``(H, W)`` of the uint8 RGB frames (or, with ``key``, the observation's
+            full shape).
         capacity: frames kept; the oldest are overwritten.
         seed: seed of the sampling generator.
+        key, dtype: the observation entry stored (default ``pixels``, uint8).
     """
 
-    def __init__(self, directory, frame_shape: tuple[int, int], capacity: int, *, seed: int = 0):
+    def __init__(self, directory, frame_shape: tuple[int, ...], capacity: int, *, seed: int = 0,
+                 key: str = "pixels", dtype: torch.dtype = torch.uint8):
         self.directory, self.capacity = Path(directory), int(capacity)
-        self.frame_shape = (int(frame_shape[0]), int(frame_shape[1]), 3)
+        self.key, self.dtype = key, dtype
+        shape = tuple(int(v) for v in frame_shape)
+        self.frame_shape = shape + (3,) if key == "pixels" and len(shape) == 2 else shape
         storage = LazyMemmapStorage(self.capacity, scratch_dir=self.directory / "storage",
                                     existsok=True)
         self.buffer = ReplayBuffer(storage=storage)
@@ -68,6 +76,7 @@ class FrameReplay:
         self.scalars = TensorDict({k: torch.zeros(self.capacity, dtype=d)
                                    for k, d in SCALARS.items()}, [self.capacity])
         self.successor = torch.full((self.capacity,), -1, dtype=torch.int64)
+        self._complete = 0  # rows with a successor: the transitions that can be sampled
         self._open: dict[int, tuple[int, int]] = {}  # node -> (abs row of last frame, traj id)
         state = self._read_state()
         if state is not None:
@@ -77,7 +86,7 @@ class FrameReplay:
     def extend(self, batch: TensorDictBase) -> int:
         """Write one worker batch ``[T]`` (consecutive steps of one env); returns rows written.
 
-        Needs ``pixels``, ``action``, ``("next", pixels/reward/terminated/truncated/done)``,
+        Needs ``pixels`` (the ``key``), ``action``, ``("next", pixels/reward/terminated/truncated/done)``,
         and ``("collector", "traj_ids")``; ``node_id`` tells workers' streams apart.
         """
         batch = batch.reshape(-1)
@@ -105,22 +114,24 @@ class FrameReplay:
         return rows.numel()
 
     def _check(self, batch: TensorDictBase, steps: int) -> None:
-        pixels = batch.get("pixels")
-        if pixels.dtype != torch.uint8 or tuple(pixels.shape[1:]) != self.frame_shape:
-            raise ValueError(f"FrameReplay stores uint8 frames {self.frame_shape}, the batch has "
-                             f"{pixels.dtype} {tuple(pixels.shape[1:])}; build it with the "
-                             "observed image size (after any crop)")
+        pixels = batch.get(self.key)
+        if pixels.dtype != self.dtype or tuple(pixels.shape[1:]) != self.frame_shape:
+            raise ValueError(f"FrameReplay stores {self.key!r} as {self.dtype} "
+                             f"{self.frame_shape}, the batch has {pixels.dtype} "
+                             f"{tuple(pixels.shape[1:])}; build it with the observed image "
+                             "size (after any crop)")
         if 2 * steps > self.capacity:
             raise ValueError(f"a batch of {steps} steps needs a capacity of at least "
                              f"{2 * steps} frames; raise replay.capacity")
 
     def _rows(self, batch, starts, offsets, steps) -> TensorDict:
         count = steps + int(starts.sum())
-        rows = TensorDict({"pixels": torch.empty(count, *self.frame_shape, dtype=torch.uint8),
+        key = self.key
+        rows = TensorDict({key: torch.empty(count, *self.frame_shape, dtype=self.dtype),
                            **{k: torch.zeros(count, dtype=d) for k, d in SCALARS.items()}},
                           [count])
-        rows["pixels"][offsets] = batch.get(("next", "pixels"))
-        rows["pixels"][offsets[starts] - 1] = batch.get("pixels")[starts]
+        rows[key][offsets] = batch.get(("next", key))
+        rows[key][offsets[starts] - 1] = batch.get(key)[starts]
         rows["action"].fill_(-1)
         rows["prev"].fill_(-1)
         rows["action"][offsets] = batch.get("action").reshape(steps).long()
@@ -135,20 +146,23 @@ class FrameReplay:
         if not torch.equal(torch.as_tensor(index).reshape(-1), positions):
             raise RuntimeError("FrameReplay: the storage's write cursor moved under it; write "
                                "only through FrameReplay.extend")
-        self.scalars[positions] = rows.exclude("pixels")
+        self.scalars[positions] = rows.exclude(self.key)
         self.written += count
+        self._complete -= int((self.successor[positions] >= 0).sum())
         self.successor[positions] = -1
         self._link(rows["prev"], base + torch.arange(count))
 
     def _link(self, prev: torch.Tensor, absolute: torch.Tensor) -> None:
         """Point each kept predecessor at its successor (absolute indices)."""
         kept = prev >= max(self.written - self.capacity, 0)
-        self.successor[prev[kept] % self.capacity] = absolute[kept]
+        rows = prev[kept] % self.capacity
+        self._complete += int((self.successor[rows] < 0).sum())
+        self.successor[rows] = absolute[kept]
 
     # -- reading ---------------------------------------------------------------------------
     def __len__(self) -> int:
         """Transitions that can be sampled now (both frames in the ring)."""
-        return int((self.successor >= 0).sum())
+        return self._complete
 
     def sample(self, batch_size: int, *, gamma: float = 1.0, n_steps: int = 1) -> TensorDict:
         """``batch_size`` uniform transitions as TorchRL DQN input.
@@ -157,22 +171,35 @@ class FrameReplay:
         and ``steps_to_next_obs`` (the n of each n-step target; rewards are summed with
         ``gamma``).
         """
-        starts = (self.successor >= 0).nonzero().squeeze(-1)
-        if starts.numel() == 0:
+        if self._complete == 0:
             raise RuntimeError("FrameReplay.sample: no complete transition stored yet")
-        start = starts[torch.randint(starts.numel(), (batch_size,), generator=self.generator)]
+        start = self._uniform_starts(batch_size)
         end, reward, steps = self._follow(start, gamma, n_steps)
         first = self.successor[start] % self.capacity
-        frames = self.buffer.storage.get(torch.cat([start, end]))["pixels"]
+        frames = self.buffer.storage.get(torch.cat([start, end]))[self.key]
         s = self.scalars[end]
         return TensorDict({
-            "pixels": frames[:batch_size], "action": self.scalars["action"][first],
+            self.key: frames[:batch_size], "action": self.scalars["action"][first],
             "steps_to_next_obs": steps.unsqueeze(-1),
-            "next": {"pixels": frames[batch_size:], "reward": reward.unsqueeze(-1),
+            "next": {self.key: frames[batch_size:], "reward": reward.unsqueeze(-1),
                      "terminated": s["terminated"].unsqueeze(-1),
                      "truncated": s["truncated"].unsqueeze(-1),
                      "done": (s["terminated"] | s["truncated"]).unsqueeze(-1)},
         }, [batch_size])
+
+    def _uniform_starts(self, batch_size: int, tries: int = 8) -> torch.Tensor:
+        """Rows drawn uniformly among those with a successor: rows drawn uniformly from the
+        stored ones, the few without a successor (an episode's last frame, the newest frame of
+        an episode in progress) drawn again; after ``tries`` rounds, the complete list."""
+        stored = min(self.written, self.capacity)
+        start = torch.randint(stored, (batch_size,), generator=self.generator)
+        for _ in range(tries):
+            bad = self.successor[start] < 0
+            if not bool(bad.any()):
+                return start
+            start[bad] = torch.randint(stored, (int(bad.sum()),), generator=self.generator)
+        starts = (self.successor >= 0).nonzero().squeeze(-1)
+        return starts[torch.randint(starts.numel(), (batch_size,), generator=self.generator)]
 
     def _follow(self, start: torch.Tensor, gamma: float, n_steps: int):
         """Walk up to ``n_steps`` successors: end positions, discounted rewards, step counts."""
@@ -203,8 +230,11 @@ class FrameReplay:
 
     @property
     def frame_bytes(self) -> int:
-        """Bytes of one raw uint8 frame."""
-        return self.frame_shape[0] * self.frame_shape[1] * 3
+        """Bytes of one raw observation (a uint8 frame: H x W x 3)."""
+        count = 1
+        for size in self.frame_shape:
+            count *= size
+        return count * torch.empty((), dtype=self.dtype).element_size()
 
     # -- persistence -----------------------------------------------------------------------
     def save(self) -> None:
@@ -250,7 +280,7 @@ class FrameReplay:
             return
         storage, writer = self.buffer.storage, self.buffer._writer
         columns = open_columns(self.directory / "storage")
-        if tuple(columns.get("pixels").shape) != (self.capacity, *self.frame_shape):
+        if tuple(columns.get(self.key).shape) != (self.capacity, *self.frame_shape):
             raise DatasetStateError(f"{self.directory / 'storage'} does not hold "
                                     f"{self.capacity} frames of {self.frame_shape}; start a "
                                     "new run")

@@ -45,12 +45,15 @@ class EvalModePolicy(TensorDictModuleBase):
         self.in_keys, self.out_keys = module.in_keys, module.out_keys
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        modes = [m.training for m in self.module.modules()]
+        modules = list(self.module.modules())
+        modes = [m.training for m in modules]
+        if not any(modes):  # a worker's acting copy: already in eval mode
+            return self.module(tensordict)
         self.module.eval()
         try:
             return self.module(tensordict)
         finally:
-            for m, mode in zip(self.module.modules(), modes):
+            for m, mode in zip(modules, modes):
                 m.training = mode
 
 

@@ -10,18 +10,24 @@ from losses.actor_critic import A2CDepthLoss, ActorCriticDepthLoss, PPODepthLoss
 from losses.depth import DepthAuxiliary, DepthBinning, depth_to_bins
 from losses.dqn import FrozenTargetDQNLoss, make_dqn_loss, make_egreedy_policy, make_target_updater
 from losses.networks import (
+    FENet,
     NavModules,
     NavNetConfig,
     Seed000Net,
     Seed000Trunk,
+    make_feature_q_network,
+    make_pixel_q_network,
     make_nav_a3c_d1d2,
     make_q_network,
     make_seed000_policy,
 )
 from losses.nll import NLLLoss
-from losses.transforms import PrevActionReward
+from losses.transforms import PrevActionReward, WireObservation
 
 __all__ = [
+    "FENet",
+    "make_feature_q_network",
+    "make_pixel_q_network",
     "A2CDepthLoss",
     "ActorCriticDepthLoss",
     "DepthAuxiliary",
@@ -32,6 +38,7 @@ __all__ = [
     "NavNetConfig",
     "PPODepthLoss",
     "PrevActionReward",
+    "WireObservation",
     "Seed000Net",
     "Seed000Trunk",
     "depth_to_bins",

@@ -1,4 +1,5 @@
-"""Env-side transform for the recurrent navigation network's extra inputs.
+"""Env-side transforms: the recurrent navigation network's extra inputs (:class:`PrevActionReward`)
+and the buzz-wire DQN's observation conditions (:class:`WireObservation`).
 
 TorchRL 0.14.1 ships no transform that exposes the previous action and reward as
 observations, so :class:`PrevActionReward` does it. Keys written (root and ``"next"``):
@@ -14,6 +15,7 @@ Use with the network's primers and :class:`~torchrl.envs.InitTracker`::
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
@@ -80,3 +82,52 @@ class PrevActionReward(Transform):
         )
         observation_spec[self.prev_reward_key] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
         return observation_spec
+
+
+class WireObservation(Transform):
+    """What the buzz-wire DQN observes under seed 002's conditions (env-side transform).
+
+    In order, on every reset and step: blur the camera image ``pixels`` (Gaussian, then motion
+    blur along the loop's ``heading``; :func:`envs.buzzwire.noise.blur`), replace ``features``
+    by FENet's estimate from the (blurred) image, then apply the feature-noise profile
+    (:func:`envs.buzzwire.noise.perturb_features`). The noise draws from torch's global RNG, so
+    a seeded evaluation episode repeats.
+
+    Args:
+        fenet: a trained :class:`~losses.networks.FENet` (None: keep the env's ``features``).
+        noise: apply the feature-noise profile.
+        gaussian_blur, motion_blur: kernel sizes in pixels of a 256-pixel-wide view (0: off).
+    """
+
+    def __init__(self, fenet=None, *, noise: bool = False, gaussian_blur: int = 0,
+                 motion_blur: int = 0) -> None:
+        super().__init__(in_keys=["pixels", "features"], out_keys=["pixels", "features"])
+        self.fenet = fenet.eval() if fenet is not None else None
+        self.noise, self.gaussian, self.motion = bool(noise), int(gaussian_blur), int(motion_blur)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        from envs.buzzwire.noise import blur, perturb_features
+
+        if (self.gaussian or self.motion or self.fenet is not None) and \
+                "pixels" not in next_tensordict.keys():
+            raise ValueError("WireObservation needs the camera image: build the env with "
+                             "pixels=True")
+        if self.gaussian or self.motion:
+            pixels = next_tensordict.get("pixels")
+            heading = next_tensordict.get("heading").reshape(-1)
+            flat = pixels.reshape(-1, *pixels.shape[-3:]).numpy()
+            blurred = [blur(image, self.gaussian, self.motion, float(angle))
+                       for image, angle in zip(flat, heading.expand(len(flat)))]
+            next_tensordict.set("pixels", torch.from_numpy(np.stack(blurred)).reshape(
+                pixels.shape))
+        if self.fenet is not None:
+            next_tensordict.set("features", self.fenet.predict(next_tensordict.get("pixels")))
+        if self.noise:
+            features = next_tensordict.get("features")
+            rng = np.random.default_rng(int(torch.randint(2**62, ())))
+            next_tensordict.set("features", torch.from_numpy(
+                perturb_features(features.numpy(), rng)).to(features.dtype))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        return self._call(tensordict_reset)

@@ -4,6 +4,7 @@
     python -m pipeline eval RUN=runs/<dir> [suite=... textures=... episodes=... layouts=...
                                             video=true|PATH.mp4] [--json]
     python -m pipeline compare [key=value ...]
+    python -m pipeline robustness RUN=runs/<dir> [fenet=PATH] [layouts=N] [workers=2]
 
 Options are those of :mod:`pipeline.options` (``--algo NAME --help`` lists an algorithm's
 options with its defaults). A bad option, a damaged or foreign run file, a run directory in use
@@ -62,6 +63,11 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
                              "rl: ppo, ppo-no-depth, a3c, a3c-no-depth), seeds=0,1,2, level=0.5; "
                              "other options (key=value) as for train, given to every run")
     compare.add_argument("options", nargs="*", help="key=value options, e.g. minutes=10 seeds=0,1")
+    robust = sub.add_parser("robustness", help="seed 002's Tables 4.3-4.6 for a buzz-wire run: "
+                            "wires completed with estimated features, feature noise, Gaussian "
+                            "and motion blur", epilog="RUN=<run dir> and, optionally, fenet=PATH "
+                            "(a FENet for a wire-dqn-gt run), layouts=N, workers=2")
+    robust.add_argument("options", nargs="*", help="RUN=<dir> and key=value options")
     return parser
 
 
@@ -97,6 +103,8 @@ def _command(args) -> int:
     check_rendering()  # before the options: their checks import the worlds
     if args.command == "eval":
         return _eval(overrides, args.json)
+    if args.command == "robustness":
+        return _robustness(overrides)
     if args.command == "compare":
         from pipeline.compare import compare, compare_options
 
@@ -132,6 +140,22 @@ def _eval(overrides: dict, as_json: bool) -> int:
     path = _video_path(run, video)
     metrics = evaluate_run(run, video_path=path)
     print(json.dumps(metrics) if as_json else _report(metrics, path))
+    return 0
+
+
+def _robustness(overrides: dict) -> int:
+    from pipeline.robustness import markdown, robustness
+
+    run_dir = overrides.pop("RUN", "") or overrides.pop("run", "")
+    unknown = sorted(set(overrides) - {"fenet", "layouts", "workers"})
+    if not run_dir or unknown:
+        raise ConfigError("give RUN=runs/<dir> and, optionally, fenet=PATH, layouts=N, "
+                          f"workers=N{' (unknown: ' + ', '.join(unknown) + ')' if unknown else ''}")
+    try:
+        layouts, workers = int(overrides.get("layouts", 0)), int(overrides.get("workers", 2))
+    except ValueError:
+        raise ConfigError("layouts= and workers= take whole numbers") from None
+    print(markdown(robustness(run_dir, overrides.get("fenet", ""), layouts, workers)))
     return 0
 
 

@@ -15,9 +15,14 @@ from dataclasses import dataclass, field
 from pipeline.errors import ConfigError
 
 IMITATION = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc")
-DQN, AC = ("dqn",), ("ppo", "a3c")
+#: The buzz-wire members of the DQN family (seed 002): the world is envs.buzzwire, not a maze.
+WIRE = ("wire-dqn-gt", "wire-dqn-ef", "wire-dqn-pixels")
+DQN, AC = ("dqn",) + WIRE, ("ppo", "a3c")
 RL = DQN + AC
 ALL = IMITATION + RL
+#: The algorithms that drive the mazes (the maze world's options apply to these only).
+MAZE = tuple(a for a in ALL if a not in WIRE)
+MAZE_RL = tuple(a for a in RL if a not in WIRE)
 
 
 @dataclass(frozen=True)
@@ -29,7 +34,9 @@ class Algorithm:
     """'imitation' or 'rl': the loop that trains it."""
     summary: str
     network: str
-    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-a3c-d1d2' (CNN + 2 LSTMs)."""
+    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'wire-q-features' (dense Q-net on
+    the buzz wire's 46 features), 'wire-q-pixels' (FENet's trunk + a Q head), 'nav-a3c-d1d2'
+    (CNN + 2 LSTMs)."""
     loss: str
     """'nll', 'dqn', 'ppo-depth' or 'a2c-depth'."""
     schedule: str | None = None
@@ -37,11 +44,25 @@ class Algorithm:
     write_filter: str | None = None
     """Which states the dataset keeps: 'disagreement', 'all', 'entropy'; None: no dataset."""
     preset: dict = field(default_factory=dict)
+    world: str = "maze"
+    """'maze' (envs.make_env's mazes) or 'buzzwire' (envs.buzzwire, seed 002's wire)."""
 
 
 _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
              "world.test_suite": "labmaze-static", "nodes.count": 2, "optim.lr": 2.5e-4,
              "optim.lr_final": 1.0, "budget.minutes": 15.0, "eval.episodes": 8}
+
+#: Seed 002's Table 4.2 (DQN on features): epsilon 1 -> 1e-4 linear, gamma 0.4, batch 256,
+#: target update every 100 updates, 2000 steps before learning; 64x64 loop-camera views. Ours:
+#: the 'shaped' reward (with seed 002's 'sparse' and 'end_to_end' schemes our runs learned to
+#: stand still: README), epsilon over 100,000 frames (what 20 minutes on 2 CPUs collect).
+_WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
+         "world.image_size": (64, 64), "nodes.count": 1, "loss.gamma": 0.4,
+         "wire.reward": "shaped", "optim.batch_size": 256, "optim.lr": 1e-3,
+         "optim.lr_final": 0.1, "optim.max_grad_norm": 10.0, "replay.capacity": 1_000_000,
+         "replay.min_size": 2_000, "target.interval": 100, "explore.eps_init": 1.0,
+         "explore.eps_end": 1e-4, "explore.eps_frames": 100_000, "budget.minutes": 20.0,
+         "eval.episodes": 1, "eval.every_minutes": 5.0}
 
 ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     Algorithm("mindagger", "imitation", "MinDagger (seed 000): alpha = 0.975^t mixture, keep "
@@ -64,6 +85,19 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
                   "world.random_spawn": False, "world.reward": "progress", "loss.gamma": 0.4,
                   "optim.lr": 1e-3, "optim.max_grad_norm": 10.0, "replay.capacity": 100_000,
                   "replay.min_size": 2_000, "eval.episodes": 1}),
+    Algorithm("wire-dqn-gt", "rl", "buzz-wire DQN on ground-truth features (seed 002's pi_GT)",
+              "wire-q-features", "dqn", preset={**_WIRE, "wire.features": "truth",
+                                                  "eval.video": False},
+              world="buzzwire"),
+    Algorithm("wire-dqn-ef", "rl", "buzz-wire DQN on FENet's estimated features with the "
+              "feature-noise profile (seed 002's pi_EF)", "wire-q-features", "dqn",
+              preset={**_WIRE, "wire.features": "estimated", "noise.features": "profile",
+                      "nodes.count": 2},  # a node renders and runs FENet: ~120 steps/s
+              world="buzzwire"),
+    Algorithm("wire-dqn-pixels", "rl", "buzz-wire end-to-end DQN from the loop camera's pixels "
+              "(seed 002 section 4.4; FENet's trunk, frozen)", "wire-q-pixels", "dqn", preset={
+                  **_WIRE, "wire.features": "none", "wire.noop": False, "optim.batch_size": 64, "replay.capacity": 150_000},
+              world="buzzwire"),
     Algorithm("ppo", "rl", "appoNav (seed 003): asynchronous clipped PPO on NavA3C+D1D2 with "
               "depth auxiliaries", "nav-a3c-d1d2", "ppo-depth", preset=dict(_RL_WORLD)),
     Algorithm("a3c", "rl", "a3cNav (seed 003's baseline): one A2C step per worker unroll on "

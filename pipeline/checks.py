@@ -78,8 +78,11 @@ def _check_reproducible(config) -> None:
               + ("agent_runs" if config.family == "imitation" else "frames") + "=N)")
 
 
-def suite_size(name: str, key: str) -> int:
-    """How many layouts suite ``name`` holds; a :class:`ConfigError` naming ``key`` if none."""
+def suite_size(name: str, key: str, world: str = "maze") -> int:
+    """How many layouts (``world='buzzwire'``: wires; 0 for the drawn training wires) suite
+    ``name`` holds; a :class:`ConfigError` naming ``key`` if none."""
+    if world == "buzzwire":
+        return _wire_suite_size(name, key)
     from envs.suites import SUITES, load_suite
 
     if name not in SUITES and not (name.endswith(".txt") and Path(name).is_file()):
@@ -91,16 +94,58 @@ def suite_size(name: str, key: str) -> int:
         _fail(key, name, f"the suite file cannot be read ({err})")
 
 
+def _wire_suite_size(name: str, key: str) -> int:
+    from envs.buzzwire.wires import SUITES, load_wires
+
+    if name not in SUITES and not (name.endswith(".txt") and Path(name).is_file()):
+        _fail(key, name, f"no such wire suite; use one of {', '.join(SUITES)} or the path of "
+                         "an existing wire suite file ending in .txt")
+    if name == "wire-train":
+        return 0
+    try:
+        return len(load_wires(name))
+    except (OSError, ValueError) as err:
+        _fail(key, name, f"the wire suite file cannot be read ({err})")
+
+
 def _check_world(config) -> None:
-    w = config.world
+    from pipeline.algorithms import algorithm
+
+    w, world = config.world, algorithm(config.algo).world
     size = w.image_size
     if len(size) != 2 or min(size) < 8 or max(size) > 1024:
         _fail("world.image_size", size, "give H,W between 8 and 1024, e.g. 48,64")
-    suite_size(w.train_suite, "world.train_suite")
-    count = suite_size(w.test_suite, "world.test_suite")
+    suite_size(w.train_suite, "world.train_suite", world)
+    count = suite_size(w.test_suite, "world.test_suite", world)
+    if world == "buzzwire":
+        _check_wire(config, count)
     if config.eval.layouts > count:
         _fail("eval.layouts", config.eval.layouts, f"the test suite {w.test_suite!r} has "
               f"{count} layouts; use 0 (all) to {count}")
+
+
+def _check_wire(config, count: int) -> None:
+    from pipeline.algorithms import algorithm
+
+    wire, network = config.wire, algorithm(config.algo).network
+    if count == 0:
+        _fail("world.test_suite", config.world.test_suite, "the evaluation needs fixed wires: "
+              "use wire-sine-50, wire-multisine-50 or a wire suite file")
+    if network == "wire-q-features" and wire.features == "none":
+        _fail("wire.features", wire.features, f"{config.algo} acts on features: use truth or "
+              "estimated")
+    if network != "wire-q-features" and wire.features != "none":
+        _fail("wire.features", wire.features, f"{config.algo} acts on pixels: use none")
+    size = config.noise.gaussian_blur
+    if size and (size < 3 or size % 2 == 0):
+        _fail("noise.gaussian_blur", size, "give an odd kernel size of at least 3 (e.g. 21, 31, "
+              "41) or 0 for none")
+    if config.noise.motion_blur == 1:
+        _fail("noise.motion_blur", 1, "give a kernel length of at least 2 (e.g. 5, 10, 20) or "
+              "0 for none")
+    if wire.fenet and not Path(wire.fenet).is_file():
+        _fail("wire.fenet", wire.fenet, "no such file; give the fenet.pt of a run that "
+              "trained one (runs/<run>/fenet.pt) or '' to train one at the start")
 
 
 def available_cpus() -> int:
@@ -119,7 +164,9 @@ def _check_nodes(config) -> None:
 
 
 def _check_family(config) -> None:
-    if config.family == "rl" and config.algo == "dqn":
+    from pipeline.algorithms import DQN
+
+    if config.family == "rl" and config.algo in DQN:
         r, e = config.replay, config.explore
         if not config.optim.batch_size <= r.min_size <= r.capacity:
             _fail("replay.min_size", r.min_size, f"must lie between optim.batch_size="
@@ -137,9 +184,11 @@ def _check_family(config) -> None:
 
 
 def observed_size(config) -> tuple[int, int]:
-    """(H, W) of the pixels the network sees, after the crop."""
+    """(H, W) of the pixels the network sees, after the crop (the mazes' only)."""
+    from pipeline.algorithms import MAZE
+
     h, w = config.world.image_size
-    return (h - h // 2 if config.world.crop_bottom else h), w
+    return (h - h // 2 if config.world.crop_bottom and config.algo in MAZE else h), w
 
 
 def _check_paths(log) -> None:

@@ -26,6 +26,8 @@ def resolve(key: str, algo: str) -> str:
         key = f"{key}.count"
     if key not in known:
         matches = [k for k in known if k.split(".")[-1] == key]
+        if len(matches) > 1:  # the one that applies to this algorithm, if only one does
+            matches = [k for k in matches if algo in known[k][2]] or matches
         if len(matches) > 1:
             raise ConfigError(f"option {key!r} is ambiguous; write one of {', '.join(matches)}")
         if not matches:

@@ -30,6 +30,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from collectors._worker import NodeEnvFactory
 from envs.actions import NUM_ACTIONS
+from envs.layout import Layout
 from pipeline.reporting.video import EpisodeVideo
 
 #: Keys of :func:`evaluate_policy`'s result (all floats).
@@ -82,7 +83,8 @@ class EvalSpec:
 
 @dataclass
 class Episode:
-    """What one evaluation episode measured: geodesic metres to the goal at the start (SPL's
+    """What one evaluation episode measured (a maze's, or a buzz wire's: ``death`` is a hit,
+    distances are arc length to the finish point): geodesic metres to the goal at the start (SPL's
     shortest path length l) and at the end, metres travelled (the sum of the position changes
     per control step: SPL's p), steps where the executed action equals pi_t's label
     ``expert_action``, and the return (undiscounted sum of the env's rewards)."""
@@ -131,8 +133,10 @@ def episode_from_rollout(rollout: TensorDictBase) -> Episode:
     for before, after in zip(position, new_position):  # step by step, in float64
         path += float(np.linalg.norm(after[:2] - before[:2]))
     actions, labels = rollout.get("action").reshape(-1), rollout.get("expert_action").reshape(-1)
+    # a maze episode dies in lava or water; a buzz-wire episode "dies" when the loop hits
+    death = nxt.get("death")[-1] if "death" in nxt.keys() else nxt.get("hit").any()
     return Episode(success=bool(_scalar(nxt.get("success")[-1])),
-                   death=bool(_scalar(nxt.get("death")[-1])), steps=int(rollout.shape[0]),
+                   death=bool(_scalar(death)), steps=int(rollout.shape[0]),
                    start_distance=_scalar(rollout.get("geodesic_distance")[0]),
                    final_distance=_scalar(nxt.get("geodesic_distance")[-1]), path_length=path,
                    agreements=int((actions == labels).sum()),
@@ -261,7 +265,8 @@ class EvalSession:
         episodes = []
         for index, k, rollout in self.rollouts(weights):
             if video_path is not None and not episodes:
-                write_video(video_path, self.base.task.layouts[index], rollout)
+                layout = self.base.task.layouts[index]  # a maze Layout, or a buzz Wire (no map)
+                write_video(video_path, layout if isinstance(layout, Layout) else None, rollout)
             episodes.append(episode_from_rollout(rollout))
         return summarise(episodes)
 
@@ -275,12 +280,19 @@ class EvalSession:
                 return self.env.rollout(self.spec.max_steps, policy, break_when_any_done=True)
 
 
+def env_actions(env) -> int:
+    """How many discrete actions ``env`` has (the mazes' 4, the buzz wire's 27 or 26)."""
+    space = getattr(env.action_spec, "space", None)
+    return int(getattr(space, "n", NUM_ACTIONS))
+
+
 def check_decision(policy: torch.nn.Module, env, exploration: str = "deterministic") -> None:
     """One decision of a copy of ``policy`` on ``env``'s (all-zero) fake observation: it must
-    write an ``action`` in 0..3 and, if it writes ``logits``, finite logits of the 4 actions.
-    Neither ``policy``, the env nor torch's RNG is touched. Raises TypeError / ValueError
-    naming the fix."""
+    write an ``action`` in 0..n-1 and, if it writes ``logits``, finite logits of the n actions
+    (n = :func:`env_actions`: 4 in the mazes). Neither ``policy``, the env nor torch's RNG is
+    touched. Raises TypeError / ValueError naming the fix."""
     probe, name = copy.deepcopy(policy), type(policy).__name__
+    n = env_actions(env)
     tensordict = env.fake_tensordict().exclude("next")
     with torch.random.fork_rng(devices=[]), torch.no_grad(), \
             set_exploration_type(EXPLORATION[exploration]):
@@ -293,21 +305,21 @@ def check_decision(policy: torch.nn.Module, env, exploration: str = "determinist
             raise TypeError(reason) from err
     logits = out.get("logits", None)
     if isinstance(logits, torch.Tensor):
-        if logits.shape[-1:] != (NUM_ACTIONS,):
+        if logits.shape[-1:] != (n,):
             raise ValueError(f"the policy {name} wrote logits of shape {tuple(logits.shape)} for "
-                             f"one view; the evaluation needs the logits of {NUM_ACTIONS} actions "
-                             "(forward, reverse, turn left, turn right): build the network with "
-                             f"num_actions={NUM_ACTIONS}")
+                             f"one view; the evaluation needs the logits of {n} actions "
+                             f"(the env's action space): build the network with "
+                             f"num_actions={n}")
         if not torch.isfinite(logits).all():
             raise ValueError(f"the policy {name} wrote non-finite logits; check its weights")
     action = out.get("action", None)
     if not isinstance(action, torch.Tensor) or action.is_floating_point():
         raise TypeError(f"the policy {name} wrote no integer 'action' (got "
                         f"{type(action).__name__}); it must write the action index in "
-                        f"0..{NUM_ACTIONS - 1}")
-    if action.numel() != 1 or not 0 <= int(action.reshape(-1)[0]) < NUM_ACTIONS:
+                        f"0..{n - 1}")
+    if action.numel() != 1 or not 0 <= int(action.reshape(-1)[0]) < n:
         raise ValueError(f"the policy {name} wrote action {action.tolist()} for one view; it "
-                         f"must be one index in 0..{NUM_ACTIONS - 1}")
+                         f"must be one index in 0..{n - 1}")
 
 
 def _learner_output_problem(policy, tensordict) -> str | None:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import torch
 
 from pipeline import parts
-from pipeline.checks import observed_size
 from pipeline.safety import check_space, guarded_step
 
 
@@ -34,14 +33,17 @@ class DQNLearner:
         from losses import make_dqn_loss, make_target_updater
 
         self.cfg, self.h = cfg, harness
-        self.network = parts.build_network(*parts.network_spec(cfg)).to(harness.device)
+        self.network = parts.build_network(*parts.network_spec(cfg))
+        parts.init_network(cfg, self.network)  # e.g. a FENet trunk, frozen
+        self.network = self.network.to(harness.device)
         self.loss = make_dqn_loss(self.network, gamma=cfg.loss.gamma,
                                   double_dqn=cfg.loss.double_dqn, loss_function=cfg.loss.function)
         self.updater = make_target_updater(self.loss, mode=cfg.target.mode,
                                            interval=cfg.target.interval, tau=cfg.target.tau)
         self.optimiser = parts.make_optimiser(cfg, self.network.parameters())
-        self.replay = FrameReplay(run_path / "replay", observed_size(cfg), cfg.replay.capacity,
-                                  seed=cfg.seed)
+        key, shape, dtype = parts.observation_spec(cfg)
+        self.replay = FrameReplay(run_path / "replay", shape, cfg.replay.capacity,
+                                  seed=cfg.seed, key=key, dtype=dtype)
         self.run_path = run_path
         self._egreedy = None
 

@@ -20,7 +20,8 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-from pipeline.algorithms import AC, ALGORITHMS, ALL, DQN, IMITATION, RL, algorithm
+from pipeline.algorithms import (AC, ALGORITHMS, ALL, DQN, IMITATION, MAZE, MAZE_RL, RL, WIRE,
+                                 algorithm)
 
 
 def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
@@ -48,31 +49,75 @@ class World:
     image_size: tuple = _opt((48, 64), "rendered egocentric view H,W before the crop (e.g. "
                              "48,64 or 48x64)")
     crop_bottom: bool = _opt(True, "keep the bottom half of the view (seed 000: 60x160 of "
-                             "120x160)")
+                             "120x160)", algos=MAZE)
     textures: str = _opt("static", "wall/floor textures of the nodes: 'static', 'random' (drawn "
                          "per episode from the training split of the pools) or 'heldout' (the "
-                         "other split)", choices=("static", "random", "heldout"))
+                         "other split)", choices=("static", "random", "heldout"), algos=MAZE)
     test_textures: str = _opt("auto", "textures of the evaluation; 'auto': 'heldout' when "
                               "textures=random (textures the nodes never drew), else textures",
-                              choices=("auto", "static", "random", "heldout"))
+                              choices=("auto", "static", "random", "heldout"), algos=MAZE)
     train_suite: str = _opt("course-train-200", "layouts the nodes train on (a suite name or "
                             "a suite file ending in .txt)")
     test_suite: str = _opt("course-test", "held-out layouts of the evaluation (never trained on)")
     time_limit: float = _opt(30.0, "episode length in simulated seconds (10 steps per second)",
-                             lo=0, lo_open=True)
+                             lo=0, lo_open=True, algos=MAZE)
     speed_action: bool = _opt(False, "drive at the softmax probability of the chosen action "
                               "(seed 000 section 4)", algos=IMITATION)
     random_spawn: bool = _opt(True, "spawn on a random cell with a random heading (DMLab's "
-                              "nav_maze_static); false: the layout's spawn", algos=RL)
+                              "nav_maze_static); false: the layout's spawn", algos=MAZE_RL)
     reward: str = _opt("sparse", "'sparse': goal, death and apple rewards; 'progress': plus "
                        "progress_scale per metre of geodesic progress (seed 002's arc-length "
-                       "reward)", choices=("sparse", "progress"), algos=RL)
+                       "reward)", choices=("sparse", "progress"), algos=MAZE_RL)
     progress_scale: float = _opt(1.0, "reward per metre of geodesic progress (reward=progress)",
-                                 algos=RL)
-    goal_reward: float = _opt(10.0, "reward for reaching the goal (ends the episode)", algos=RL)
+                                 algos=MAZE_RL)
+    goal_reward: float = _opt(10.0, "reward for reaching the goal (ends the episode)", algos=MAZE_RL)
     death_reward: float = _opt(-10.0, "reward for entering lava or water (ends the episode)",
-                               algos=RL)
-    apple_reward: float = _opt(1.0, "reward per apple, each once per episode", algos=RL)
+                               algos=MAZE_RL)
+    apple_reward: float = _opt(1.0, "reward per apple, each once per episode", algos=MAZE_RL)
+
+
+@dataclass
+class Wire:
+    """Seed 002's buzz wire (envs.buzzwire): what the DQN observes, rewards, image noise."""
+
+    features: str = _opt("truth", "the 46 one-hot features the DQN sees: 'truth' (computed from "
+                         "the simulation), 'estimated' (FENet's prediction from the loop camera) "
+                         "or 'none' (pixels only: wire-dqn-pixels)",
+                         choices=("truth", "estimated", "none"), algos=WIRE)
+    fenet: str = _opt("", "a trained FENet (fenet.pt) for features=estimated (and the pixel "
+                      "network's trunk); '' trains one at the start of the run into "
+                      "<run>/fenet.pt", algos=WIRE)
+    fenet_minutes: float = _opt(4.0, "minutes of FENet training when fenet='' (before the DQN's "
+                                "budget starts)", algos=WIRE, lo=0, lo_open=True)
+    fenet_images: int = _opt(20_000, "rendered training images of that FENet (ground-truth "
+                             "labels, expert episodes with random actions on training "
+                             "wires)", algos=WIRE, lo=64)
+    fenet_trunk: bool = _opt(True, "start the pixel network's convolutions and shared layer "
+                             "from a FENet (wire.fenet, or one trained at the start) and keep "
+                             "them frozen, as seed 002 did; false: train them from scratch",
+                             algos=("wire-dqn-pixels",))
+    reward: str = _opt("sparse", "'sparse' (seed 002: -100 per step from the first hit, +2000 "
+                       "at the finish) or 'end_to_end' (-10000 ends at a hit, +10000 at the "
+                       "finish, +1000 per metre of arc-length progress) or 'shaped' (ours: as "
+                       "end_to_end with -100 at a hit and +1000 at the finish)",
+                       choices=("sparse", "end_to_end", "shaped"), algos=WIRE)
+    noop: bool = _opt(True, "keep the no-op among the actions (27); false: 26 (seed 002 4.4)",
+                      algos=WIRE)
+    max_steps: int = _opt(400, "step limit of an episode", algos=WIRE, lo=1)
+
+
+@dataclass
+class Noise:
+    """Seed 002's robustness conditions on the buzz wire (training or ``pipeline eval``)."""
+
+    features: str = _opt("off", "'profile': move each observed feature to a neighbouring "
+                         "section or a random one (envs.buzzwire.noise.PROFILE, seed 002's "
+                         "Figure 4.5 as we read it)", choices=("off", "profile"), algos=WIRE)
+    gaussian_blur: int = _opt(0, "Gaussian blur kernel (pixels, odd; seed 002: 21, 31, 41) on "
+                              "the camera image (sizes of a 256-pixel view, scaled to ours) before FENet; 0 = off",
+                              algos=WIRE, lo=0)
+    motion_blur: int = _opt(0, "motion blur kernel length (pixels; seed 002: 5, 10, 20) along "
+                            "the loop's heading; 0 = off", algos=WIRE, lo=0)
 
 
 @dataclass
@@ -245,7 +290,7 @@ class Log:
     progress: bool = _opt(True, "show a tqdm progress bar")
 
 
-GROUPS = {"budget": Budget, "world": World, "nodes": Nodes, "schedule": Schedule, "net": Net,
+GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
           "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore, "target": Target,
           "onpolicy": OnPolicy, "eval": Eval, "log": Log}
 
@@ -266,6 +311,8 @@ class Config:
                                "one seed gives identical datasets and metrics.csv")
     budget: Budget = field(default_factory=Budget)
     world: World = field(default_factory=World)
+    wire: Wire = field(default_factory=Wire)
+    noise: Noise = field(default_factory=Noise)
     nodes: Nodes = field(default_factory=Nodes)
     schedule: Schedule = field(default_factory=Schedule)
     net: Net = field(default_factory=Net)
@@ -306,7 +353,8 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "optim.nonfinite", "replay.disk_check")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
-                  "eval.video", "eval.greedy", "seed", "device")
+                  "eval.video", "eval.greedy", "seed", "device", "wire.features", "wire.fenet",
+                  "noise.features", "noise.gaussian_blur", "noise.motion_blur")
 
 
 # -- keys ------------------------------------------------------------------------------------

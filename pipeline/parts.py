@@ -68,9 +68,61 @@ class WorldFactory:
         return env if self.transforms is None else env.append_transform(self.transforms())
 
 
-def world_factory(cfg, suite: str | None = None, textures: str | None = None) -> WorldFactory:
+class WireTransforms:
+    """Picklable: the buzz-wire DQN's observation conditions (:class:`losses.WireObservation`),
+    the FENet loaded from ``fenet`` (a ``fenet.pt``) in the process that builds the env."""
+
+    def __init__(self, fenet: str = "", noise: bool = False, gaussian_blur: int = 0,
+                 motion_blur: int = 0):
+        self.fenet, self.noise = fenet, noise
+        self.gaussian_blur, self.motion_blur = gaussian_blur, motion_blur
+
+    def __call__(self):
+        from losses import WireObservation
+        from pipeline.fenet import load_fenet
+
+        torch.set_num_threads(1)  # one env per process: FENet needs no thread pool
+        fenet = load_fenet(self.fenet) if self.fenet else None
+        return WireObservation(fenet, noise=self.noise, gaussian_blur=self.gaussian_blur,
+                               motion_blur=self.motion_blur)
+
+
+def wire_options(cfg, evaluation: bool) -> dict:
+    """``envs.buzzwire.BuzzConfig`` options of a buzz-wire run's training or evaluation world."""
+    w, n = cfg.wire, cfg.noise
+    sees_pixels = w.features != "truth" or n.gaussian_blur or n.motion_blur
+    video = evaluation and cfg.eval.video  # the evaluation's MP4 shows the camera
+    return {"family": "buzzwire", "image_size": tuple(cfg.world.image_size),
+            "pixels": bool(sees_pixels or video), "noop": w.noop, "reward": w.reward,
+            "max_steps": w.max_steps}
+
+
+def wire_transforms(cfg) -> WireTransforms | None:
+    w, n = cfg.wire, cfg.noise
+    if w.features != "estimated" and n.features == "off" and not (n.gaussian_blur or
+                                                                   n.motion_blur):
+        return None
+    return WireTransforms(w.fenet if w.features == "estimated" else "",
+                          n.features == "profile", n.gaussian_blur, n.motion_blur)
+
+
+class WireFactory:
+    """Picklable env factory of the buzz wire: ``envs.make_env(family="buzzwire", ...)``."""
+
+    def __init__(self, suite: str, options: dict, transforms=None):
+        self.suite, self.options, self.transforms = suite, dict(options), transforms
+
+    def __call__(self, seed: int | None = None):
+        env = envs.make_env(seed=seed, suite=self.suite, **self.options)
+        return env if self.transforms is None else env.append_transform(self.transforms())
+
+
+def world_factory(cfg, suite: str | None = None, textures: str | None = None):
     """The training world (default) or the world of ``suite`` with ``textures``, with the
-    network's transforms."""
+    network's transforms (the buzz wire's: with ``suite`` the evaluation's world)."""
+    if algorithm(cfg.algo).world == "buzzwire":
+        return WireFactory(suite or cfg.world.train_suite, wire_options(cfg, suite is not None),
+                           wire_transforms(cfg))
     kind, options = network_spec(cfg)
     transforms = NavTransforms(options) if kind == "nav-a3c-d1d2" else None
     return WorldFactory(suite or cfg.world.train_suite, textures or cfg.world.textures,
@@ -123,21 +175,57 @@ def network_spec(cfg) -> tuple[str, dict]:
     in_hw = list(observed_size(cfg))
     if kind == "seed000":
         return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout}
+    if algorithm(cfg.algo).world == "buzzwire":
+        actions = 27 if cfg.wire.noop else 26
+        return kind, ({"num_actions": actions} if kind == "wire-q-features"
+                      else {"in_hw": in_hw, "num_actions": actions})
     return kind, {"in_hw": in_hw}
 
 
-def build_network(kind: str, options: dict) -> nn.Module:
-    """The network of ``kind`` ('seed000', 'seed000-q', 'nav-a3c-d1d2')."""
-    from losses import Seed000Net, make_nav_a3c_d1d2, make_q_network
+def observation_spec(cfg) -> tuple[str, tuple, torch.dtype]:
+    """(key, shape, dtype) of the observation the network reads (what DQN's replay stores)."""
+    if algorithm(cfg.algo).network == "wire-q-features":
+        from envs.buzzwire.features import FEATURE_DIM
 
+        return "features", (FEATURE_DIM,), torch.float32
+    return "pixels", (*observed_size(cfg), 3), torch.uint8
+
+
+def build_network(kind: str, options: dict) -> nn.Module:
+    """The network of ``kind`` ('seed000', 'seed000-q', 'wire-q-features', 'nav-a3c-d1d2')."""
+    from losses import Seed000Net, make_feature_q_network, make_nav_a3c_d1d2, make_q_network
+
+    if kind == "wire-q-features":
+        return make_feature_q_network(options.get("num_actions", 27))
+    if kind == "wire-q-pixels":
+        from losses import make_pixel_q_network
+
+        return make_pixel_q_network(tuple(options["in_hw"]), options.get("num_actions", 26))
     options = {**options, "in_hw": tuple(options["in_hw"])}
     if kind == "seed000":
         return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0))
     if kind == "seed000-q":
-        return make_q_network(in_hw=options["in_hw"], dropout=0.0)
+        return make_q_network(in_hw=options["in_hw"], dropout=0.0,
+                              num_actions=options.get("num_actions", NUM_ACTIONS))
     if kind == "nav-a3c-d1d2":
         return make_nav_a3c_d1d2(**options).network
-    raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q or nav-a3c-d1d2")
+    raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q, wire-q-features, "
+                     "wire-q-pixels or nav-a3c-d1d2")
+
+
+def init_network(cfg, network: nn.Module) -> None:
+    """A learner's start, before any checkpoint is restored: ``wire-dqn-pixels`` with
+    ``wire.fenet_trunk`` takes its trunk from the run's FENet and freezes it."""
+    from losses.networks import PixelQNet
+
+    if algorithm(cfg.algo).network != "wire-q-pixels" or not cfg.wire.fenet_trunk:
+        return
+    from pipeline.fenet import load_fenet
+
+    fenet = load_fenet(cfg.wire.fenet)
+    for module in network.modules():
+        if isinstance(module, PixelQNet):
+            module.load_trunk(fenet, freeze=True)
 
 
 # -- acting policies ----------------------------------------------------------------------------
@@ -177,7 +265,7 @@ class PolicyFactory:
             schedule = self.schedule if self.role == "nodes" else LearnerSchedule()
             return MixturePolicy(network, schedule, seed=cfg.seed,
                                  speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal)
-        if kind == "seed000-q":
+        if kind in ("seed000-q", "wire-q-features", "wire-q-pixels"):
             from collectors.rl_nodes import EvalModePolicy
             from losses import make_egreedy_policy
 

@@ -3,7 +3,8 @@
 The algorithm row's ``loss`` picks the update rule (:data:`pipeline.learners.LEARNERS`); the
 loop is the same for all three. Reading order of :func:`train`:
 
-1. build: the learner (network, loss, optimiser; DQN's replay), restore, the nodes' policy on
+1. build: a wire-dqn-ef run's FENet (:func:`pipeline.fenet.prepare_fenet`, before the
+   budget), the learner (network, loss, optimiser; DQN's replay), restore, the nodes' policy on
    an acting copy of the network, the collector workers (:class:`collectors.rl_nodes.RLNodes`);
 2. for each worker batch: log finished training episodes (``episodes.csv``), count frames,
    record the policy lag, ``learner.learn(batch)``; when it updated, push the weights;
@@ -32,6 +33,9 @@ WAIT_SECONDS = 1.0
 
 def train(run: RunDir) -> dict:
     """Train the run's reinforcement-learning algorithm until its budget is spent."""
+    from pipeline.fenet import prepare_fenet
+
+    prepare_fenet(run)  # a wire-dqn-ef run's own FENet, before its budget starts
     cfg, h = run.config, Harness(run)
     learner = LEARNERS[algorithm(cfg.algo).loss](cfg, h, run.path)
     family = h.restore(learner.network, learner.optimiser)

@@ -54,7 +54,10 @@ class RunDir:
     """One run's folder and its files."""
 
     def __init__(self, path: str | Path, config: Config, writable: bool = True):
+        from pipeline.fenet import resolve_fenet
+
         self.path, self.config, self.writable = Path(path), config, writable
+        resolve_fenet(config, self.path)
         if writable:
             hold_lock(self.path)
             for sub in ("checkpoints", "videos", "figures", "logs"):

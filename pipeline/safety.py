@@ -77,11 +77,17 @@ def bytes_per_row(config) -> int:
         from collectors.dataset import example_record, row_bytes
 
         return row_bytes(example_record(observed_size(config)))
-    if config.algo == "dqn":
-        from collectors.frame_replay import SCALARS
+    from pipeline.algorithms import DQN
 
-        h, w = observed_size(config)
-        return h * w * 3 + sum(torch.empty((), dtype=d).element_size() for d in SCALARS.values())
+    if config.algo in DQN:
+        from collectors.frame_replay import SCALARS
+        from pipeline.parts import observation_spec
+
+        _, shape, dtype = observation_spec(config)
+        size = torch.empty((), dtype=dtype).element_size()
+        for n in shape:
+            size *= n
+        return size + sum(torch.empty((), dtype=d).element_size() for d in SCALARS.values())
     return 0
 
 

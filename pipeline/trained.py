@@ -12,8 +12,10 @@ def evaluate_run(run, video_path=None) -> dict:
     metrics (:func:`pipeline.evaluation.evaluate_policy`) with ``run``, ``suite`` and
     ``textures``."""
     from pipeline.evaluation import evaluate_policy
+    from pipeline.fenet import require_fenet
     from pipeline.harness import evaluation_spec
 
+    require_fenet(run.config)
     payload = run.load_policy()
     network = parts.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])

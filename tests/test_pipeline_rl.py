@@ -79,9 +79,15 @@ def test_replay_transitions_and_n_step_targets_follow_the_episodes(tmp_path):
     hw = (4, 5)
     replay = FrameReplay(tmp_path / "replay", hw, capacity=600, seed=1)
     fill(replay, hw, steps_per_batch=8)
+    assert replay.written > replay.capacity  # the ring wrapped: old transitions were dropped
+    assert len(replay) == int((replay.successor >= 0).sum())  # the running count holds
     one = replay.sample(512)
     s, s2 = _decode(one["pixels"]), _decode(one["next", "pixels"])
     assert torch.equal(s2, s + 1)  # s' is the next frame of the same episode
+    drawn = torch.bincount(torch.cat([_decode(replay.sample(512)["pixels"]) for _ in range(40)]))
+    complete = torch.bincount(_decode(replay.buffer.storage.get(
+        (replay.successor >= 0).nonzero().squeeze(-1))["pixels"]), minlength=len(drawn))
+    assert torch.equal(drawn > 0, complete[:len(drawn)] > 0)  # every complete one, no other
     assert torch.equal(one["action"], (s % 1000) % 4)
     assert torch.equal(one["next", "reward"].squeeze(-1), (s % 1000).float())
     gamma = 0.5

@@ -16,7 +16,7 @@ import torch
 from pipeline import parts
 from pipeline.__main__ import main
 from pipeline.agent import load_agent
-from pipeline.algorithms import ALL, IMITATION
+from pipeline.algorithms import ALL, DQN, IMITATION, WIRE
 from pipeline.config import make_config
 from pipeline.reporting.figures import read_metrics
 from pipeline.rundir import RunDir
@@ -32,6 +32,11 @@ FAMILY = {
             "updates_per_batch": "2", "n_steps": "3", "double_dqn": "true"},
     "ac": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3",
            "eval.episodes": "2"},
+    # the buzz wire: 16x16 views, 20-step episodes, a FENet of 64 views trained for ~1 s
+    "wire": {"image_size": "16,16", "frames_per_batch": "16", "wire.max_steps": "20",
+             "replay.capacity": "2000", "replay.min_size": "32", "batch_size": "16",
+             "updates_per_batch": "2", "n_steps": "3", "eval.video": "true",
+             "wire.fenet_minutes": "0.02", "wire.fenet_images": "64"},
 }
 UPDATES = 12
 #: Algorithms whose smoke test also continues a resumed run (one per loop and learner).
@@ -39,7 +44,8 @@ CONTINUED = ("mindagger", "dqn", "ppo")
 
 
 def tiny_config(tmp_path, algo, **extra):
-    family = "imitation" if algo in IMITATION else ("dqn" if algo == "dqn" else "ac")
+    family = "imitation" if algo in IMITATION else (
+        "dqn" if algo == "dqn" else "wire" if algo in WIRE else "ac")
     return make_config(algo, {**COMMON, **FAMILY[family], "runs_dir": str(tmp_path),
                               "run_name": algo, "learner_updates": str(UPDATES), **extra})
 
@@ -78,19 +84,26 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
              (logged / "scalars" / "train" / "lr.csv").read_text().split()]
     assert steps and steps == sorted(steps) and all(b - a >= 5 for a, b in zip(steps, steps[1:]))
 
+    fenet = run.path / "fenet.pt"
+    if algo == "wire-dqn-ef":  # its own FENet, trained before the budget, with its table
+        report = json.loads(fenet.with_suffix(".json").read_text())
+        assert set(report["accuracy"]) == {"wire-train", "wire-sine-50", "wire-multisine-50"}
+        trained_at = fenet.stat().st_mtime_ns
     # a resume that restores nothing would start from fresh weights and zero counters
     same = RunDir.resume(run.path, {})
     assert train(same)["learner_updates"] == UPDATES
     again = torch.load(run.checkpoint_path, weights_only=True)
     assert all(torch.equal(again["policy"][k], v) for k, v in saved["policy"].items())
     assert again["counters"]["learner_updates"] == UPDATES
+    if algo == "wire-dqn-ef":
+        assert fenet.stat().st_mtime_ns == trained_at, "the resumed run trained a new FENet"
     evaluations = [0, 1]
     if algo in CONTINUED:  # and goes on from there
         second = train(RunDir.resume(run.path, {"learner_updates": str(UPDATES + 4)}))
         assert second["learner_updates"] == UPDATES + 4
         assert second["wall_seconds"] >= first["wall_seconds"]
         evaluations.append(2)
-        if algo == "dqn":  # the replay was reopened and grew; each frame stored once
+        if algo in DQN:  # the replay was reopened and grew; each frame stored once
             assert second["replay_size"] > first["replay_size"]
             assert second["replay_bytes_per_transition"] <= 1.3 * second["frame_bytes"]
     assert read_metrics(run.metrics_csv)["evaluation"].tolist() == evaluations
@@ -102,6 +115,25 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     assert report["success_lo"] <= report["success"] <= report["success_hi"]
     assert (run.path / "config.json").read_text() == config_text  # never rewritten
     _agent_matches_policy_file(run, algo)
+    if algo in WIRE:
+        _agent_drives_the_gymnasium_wire(run)
+
+
+def _agent_drives_the_gymnasium_wire(run):
+    """``load_agent`` acts on plain ``mindagger/BuzzWire-v0`` observations (the camera image
+    alone: a wire-dqn-ef agent estimates its features; wire-dqn-gt reads them from
+    ``features_obs=True``)."""
+    import gymnasium
+
+    gt = run.config.wire.features == "truth"
+    env = gymnasium.make("mindagger/BuzzWire-v0", suite="wire-sine-50", features_obs=gt,
+                         image_size=tuple(run.config.world.image_size), noop=run.config.wire.noop)
+    agent = load_agent(run.path)
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        action = agent.act(obs)
+        assert env.action_space.contains(action)
+        obs, *_ = env.step(action)
 
 
 def _agent_matches_policy_file(run, algo):
@@ -124,7 +156,7 @@ def _agent_matches_policy_file(run, algo):
 def _network_action(network, kind, td) -> int:
     if kind == "seed000":
         return int(network(td["pixels"][None]).argmax(-1))
-    if kind == "seed000-q":
+    if kind in ("seed000-q", "wire-q-features", "wire-q-pixels"):
         return int(network(td.clone())["action"])
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 

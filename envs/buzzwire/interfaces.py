@@ -4,7 +4,8 @@ Options are the fields of :class:`envs.buzzwire.task.BuzzConfig`. Keys: ``pixels
 (H, W, 3) (the loop camera; absent with ``pixels=False``); ``features`` float32 (46,) (the four
 one-hot ground-truth features, see :mod:`envs.buzzwire.features`); privileged (:data:`PRIVILEGED`):
 ``position`` float32 (2,), ``heading`` float32 (1,), ``progress`` float32 (1,) (arc length
-along the wire, metres), ``expert_action`` int64 () (the scripted expert's label), ``wire_id``
+along the wire, metres), ``geodesic_distance`` float32 (1,) (arc length left to the finish
+point), ``expert_action`` int64 () (the scripted expert's label), ``wire_id``
 int64 () (suite index, or the training wire's seed); flags ``hit`` and ``success``.
 Action: ``Discrete(27)`` in seed 002's Appendix A order (26 with ``noop=False``).
 
@@ -29,7 +30,7 @@ from envs.buzzwire.task import BuzzConfig, BuzzTask
 from envs.buzzwire.wires import TRAIN_SEEDS
 from envs.task_env import TaskEnv
 
-PRIVILEGED = ("position", "heading", "progress", "expert_action", "wire_id")
+PRIVILEGED = ("position", "heading", "progress", "geodesic_distance", "expert_action", "wire_id")
 _FLAGS = ("hit", "success")
 
 
@@ -68,6 +69,7 @@ class BuzzWireEnv(gymnasium.Env):
         if self.privileged_obs:
             obs.update(position=box(-np.inf, np.inf, (2,)), heading=box(-math.pi, math.pi, (1,)),
                        progress=box(0.0, np.inf, (1,)),
+                       geodesic_distance=box(0.0, np.inf, (1,)),
                        expert_action=spaces.Discrete(self.task.num_actions),
                        wire_id=spaces.Discrete(_wire_count(self.task)))
         return spaces.Dict(obs)
@@ -116,6 +118,7 @@ class BuzzWireTorchEnv(TaskEnv):
             position=Unbounded((2,), dtype=torch.float32),
             heading=Bounded(-math.pi, math.pi, (1,), dtype=torch.float32),
             progress=Unbounded((1,), dtype=torch.float32),
+            geodesic_distance=Unbounded((1,), dtype=torch.float32),
             expert_action=Categorical(n, shape=(), dtype=torch.int64),
             wire_id=Categorical(_wire_count(self.task), shape=(), dtype=torch.int64),
             **{name: flag() for name in _FLAGS})
@@ -129,6 +132,11 @@ class BuzzWireTorchEnv(TaskEnv):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         obs, reward, terminated, truncated, info = self.task.step(int(tensordict.get("action")))
         return self._result(obs, reward, terminated, truncated, info)
+
+    def select_layout(self, index: int | None) -> None:
+        """Drive wire ``index`` of the suite from the next reset on (the evaluation's hook,
+        as :meth:`envs.torchrl_env.NavTorchEnv.select_layout`)."""
+        self.task.select_layout(index)
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
         """Top-down RGB picture of the wire and the loop."""

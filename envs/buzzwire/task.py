@@ -15,7 +15,11 @@ from envs.buzzwire import features as feat
 from envs.buzzwire.wires import TRAIN_SEEDS, Wire, draw, load_distribution, load_wires
 from envs.buzzwire.world import SEGMENT, BuzzWorld
 
-REWARDS = {"sparse": (-100.0, 2000.0, 0.0), "end_to_end": (-10000.0, 10000.0, 1000.0)}
+#: scheme -> (r_hit, r_finish, reward per metre of progress). 'sparse' and 'end_to_end' are
+#: seed 002's; 'shaped' is ours: its terms in proportions a short DQN run can learn from
+#: (a hit costs ten forward steps, not a thousand; see the README's buzz-wire results).
+REWARDS = {"sparse": (-100.0, 2000.0, 0.0), "end_to_end": (-10000.0, 10000.0, 1000.0),
+           "shaped": (-100.0, 1000.0, 1000.0)}
 
 
 @dataclass
@@ -39,8 +43,9 @@ class BuzzConfig:
     """Keep the no-op action (27 actions); False drops it (26)."""
     reward: str = "sparse"
     """'sparse' (seed 002: r_hit = -100 every step from the first hit to the end, r_finish =
-    2000) or 'end_to_end' (a hit ends the episode with -10000, finishing gives 10000, plus
-    ``progress_scale`` x metres of arc length gained along the wire)."""
+    2000), 'end_to_end' (a hit ends the episode with -10000, finishing gives 10000, plus
+    ``progress_scale`` x metres of arc length gained along the wire) or 'shaped' (ours: as
+    end_to_end with r_hit = -100 and r_finish = 1000)."""
     hit_reward: float | None = None
     """Override of the scheme's r_hit."""
     finish_reward: float | None = None
@@ -111,6 +116,18 @@ class BuzzTask:
     @property
     def num_actions(self) -> int:
         return len(self.table)
+
+    @property
+    def layouts(self) -> list[Wire]:
+        """The suite's fixed wires (the items an evaluation drives; empty for 'wire-train')."""
+        return self.wires
+
+    def select_layout(self, index: int | None) -> None:
+        """Drive wire ``index`` of the suite from the next reset on (None: draw one each)."""
+        if index is not None and not 0 <= int(index) < len(self.wires):
+            raise ValueError(f"wire {index} is out of range; this suite has {len(self.wires)} "
+                             "fixed wires")
+        self.config.wire = None if index is None else int(index)
 
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
@@ -186,6 +203,7 @@ class BuzzTask:
         obs.update(position=self.pose[:2].astype(np.float32),
                    heading=np.array([self.pose[2]], np.float32),
                    progress=np.array([self.s], np.float32),
+                   geodesic_distance=np.array([max(self.finish_s - self.s, 0.0)], np.float32),
                    expert_action=np.int64(self.expert_action()),
                    wire_id=np.int64(self.wire_id))
         return obs

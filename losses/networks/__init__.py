@@ -1,8 +1,11 @@
 """Networks shared by the losses and the collectors.
 
 - :mod:`losses.networks.reactive`: the seed-000 CNN (imitation policy) and a Q-network on its trunk.
+- :mod:`losses.networks.wire`: seed 002's FENet and the DQN on its four one-hot features.
 - :mod:`losses.networks.navigation`: NavA3C+D1D2 (two LSTMs, policy/value and depth heads).
 """
+from losses.networks.wire import (FENet, FeatureQNet, PixelQNet, make_feature_q_network,
+                                  make_pixel_q_network)
 from losses.networks.navigation import NavModules, NavNetConfig, make_nav_a3c_d1d2
 from losses.networks.reactive import (
     Seed000Head,
@@ -14,6 +17,11 @@ from losses.networks.reactive import (
 )
 
 __all__ = [
+    "FENet",
+    "FeatureQNet",
+    "make_feature_q_network",
+    "make_pixel_q_network",
+    "PixelQNet",
     "NavModules",
     "NavNetConfig",
     "Seed000Head",

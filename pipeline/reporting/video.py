@@ -261,7 +261,8 @@ class EpisodeVideo:
 
     Args:
         path: the .mp4 file to write (its folder is created).
-        layout: the layout being driven (for the map).
+        layout: the layout being driven (for the map); None: no map (the buzz wire), the view
+            alone at ``min_height`` rows.
         fps: frames per second of the file (default 10: the env's control rate, real time).
         px: map pixels per layout cell (the view is scaled to the map's height; at least
             ``min_height`` rows).
@@ -276,12 +277,12 @@ class EpisodeVideo:
     ``with`` block on an exception discards the file without raising another.
     """
 
-    def __init__(self, path, layout: Layout, *, fps: float = 10.0, px: int = 32,
+    def __init__(self, path, layout: Layout | None, *, fps: float = 10.0, px: int = 32,
                  min_height: int = 160, keep: int = 0):
         self.path, self.layout, self.fps = Path(path), layout, float(fps)
-        rows = layout.shape[0]
+        rows = layout.shape[0] if layout is not None else 1
         self.px = max(int(px), math.ceil(min_height / rows))
-        self.map = draw_map(layout, self.px)
+        self.map = draw_map(layout, self.px) if layout is not None else None
         self.points: list[tuple[float, float]] = []
         self.writer, self.size, self.frames = None, None, 0
         self.error: RuntimeError | None = None
@@ -292,14 +293,26 @@ class EpisodeVideo:
 
     def add(self, obs: dict, action: int | None = None, prob: float | None = None) -> None:
         """Append the frame for ``obs`` (needs 'pixels', 'position', 'heading')."""
-        self.points.append(world_to_map(obs["position"], self.layout.shape[0], self.px))
-        image = self.map.copy()
-        draw_agent(image, self.points, float(np.asarray(obs["heading"]).reshape(-1)[0]),
-                   self.px)
-        caption = f"{self.layout.name}  step {len(self.points) - 1}"
+        if self.layout is None:
+            self.points.append((0.0, 0.0))
+            caption = f"step {len(self.points) - 1}"
+        else:
+            self.points.append(world_to_map(obs["position"], self.layout.shape[0], self.px))
+            image = self.map.copy()
+            draw_agent(image, self.points, float(np.asarray(obs["heading"]).reshape(-1)[0]),
+                       self.px)
+            caption = f"{self.layout.name}  step {len(self.points) - 1}"
         if action is not None:
-            caption += f"  {ACTION_NAMES[action]}"
+            names = dict(enumerate(ACTION_NAMES)) if self.layout is not None else {}
+            caption += f"  {names[action] if action in names else f'action {action}'}"
             caption += f" (p={prob:.2f})" if prob is not None else ""
+        if self.layout is None:
+            view = scale_view(obs["pixels"], self.px)
+            top = np.full((CAPTION_HEIGHT, view.shape[1], 3), 255, np.uint8)
+            cv2.putText(top, caption, (6, CAPTION_HEIGHT - 7), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                        (0, 0, 0), 1, cv2.LINE_AA)
+            self._write(even(np.concatenate([top, view], axis=0)))
+            return
         self._write(compose(obs["pixels"], image, caption))
 
     def _write(self, frame: np.ndarray) -> None:
