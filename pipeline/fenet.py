@@ -67,15 +67,17 @@ def accuracy(net, pixels: torch.Tensor, features: torch.Tensor, batch: int = 512
 
 
 def train_fenet(image_size=(64, 64), *, minutes: float = 4.0, images: int = 20_000,
-                test_images: int = 2_000, seed: int = 0, batch_size: int = 128,
+                test_images: int | None = None, seed: int = 0, batch_size: int = 128,
                 lr: float = 1e-3, log=print):
     """A FENet trained for ``minutes`` on ``images`` views of training wires; returns
     ``(net, report)`` with the per-feature accuracy on held-out views (other episodes) of
     training wires and of both evaluation suites (``report["accuracy"][suite][feature]``,
-    fractions)."""
+    fractions). ``test_images`` views per suite (default: a quarter of ``images``, at most
+    2,000)."""
     from losses.networks import FENet
 
     torch.manual_seed(seed)
+    test_images = min(2_000, max(64, images // 4)) if test_images is None else test_images
     started = time.monotonic()
     pixels, features = render_examples("wire-train", images, image_size, seed=seed)
     render_seconds = time.monotonic() - started
