@@ -85,10 +85,10 @@ def test_missing_encoder_names_the_fix(tmp_path, monkeypatch):
 
 
 def spawned(monkeypatch) -> list:
-    """The ffmpeg processes pipeline.reporting.video starts, recorded."""
+    """The ffmpeg processes pipeline.reporting's writer starts, recorded."""
     import subprocess
 
-    from pipeline.reporting import video
+    from pipeline.reporting import mp4
 
     started, real = [], subprocess.Popen
 
@@ -96,7 +96,7 @@ def spawned(monkeypatch) -> list:
         started.append(real(*args, **kwargs))
         return started[-1]
 
-    monkeypatch.setattr(video.subprocess, "Popen", popen)
+    monkeypatch.setattr(mp4.subprocess, "Popen", popen)
     return started
 
 

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.reporting.video import ffmpeg_exe, read_clip, write_mp4
+from pipeline.reporting.mp4 import ffmpeg_exe, read_clip, write_mp4
 
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 """The logger kinds :func:`make_logger` builds."""
