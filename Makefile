@@ -19,8 +19,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[dev]"
 	touch $(STAMP)
 
+# Two pytest workers (most tests wait on spawned processes), then the deadline tests alone;
+# exit status 5 is "no test selected" (a PYTEST_ARGS subset without serial tests).
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not serial" $(PYTEST_ARGS)
+	$(PY) -m pytest -q -p no:xdist -m serial $(PYTEST_ARGS) || test $$? -eq 5
 
 bench: $(STAMP)
 	@set -e; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b; done

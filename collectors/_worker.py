@@ -18,6 +18,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import json
+import multiprocessing
 import os
 import signal
 import time
@@ -80,6 +81,50 @@ def child_environment(threads: int):
             os.environ.pop(name, None)
 
 
+#: What the fork server imports once (:func:`mp_context`): a node or an evaluation process then
+#: starts in about 0.1 s instead of importing torch, tensordict and torchrl again (5-10 s on 2
+#: busy CPUs). Nothing here renders: each child sets GL up after its fork (see envs.gl).
+PRELOAD = ("torch", "tensordict", "torchrl.collectors", "torchrl.envs", "torchrl.data")
+#: How node and evaluation processes start: 'forkserver' (default) or 'spawn'.
+START_METHOD = os.environ.get("MINDAGGER_START_METHOD", "forkserver")
+
+
+def mp_context(method: str | None = None):
+    """The multiprocessing context of the nodes and the evaluation process.
+
+    'forkserver' (the default; ``MINDAGGER_START_METHOD=spawn`` picks spawn) has spawn's
+    semantics (a fresh interpreter's state, the main module re-imported, nothing inherited
+    from a parent that has rendered) without its start-up cost: the server imports
+    :data:`PRELOAD` once. It is started here under :func:`child_environment`'s thread caps,
+    which its children inherit (a forked child does not see later changes of the parent's
+    ``os.environ``).
+    """
+    method = method or START_METHOD
+    if method not in ("forkserver", "spawn"):
+        raise ValueError(f"MINDAGGER_START_METHOD={method!r}: use 'forkserver' or 'spawn'")
+    if method == "forkserver":
+        from multiprocessing import forkserver
+
+        multiprocessing.set_forkserver_preload(list(PRELOAD))  # read when the server starts
+        with child_environment(1):
+            forkserver.ensure_running()
+    return multiprocessing.get_context(method)
+
+
+@contextlib.contextmanager
+def global_start_method(method: str | None = None):
+    """TorchRL's collectors start their workers with the *global* start method, which
+    ``import torchrl`` sets to 'spawn': set :func:`mp_context`'s for the ``with`` block (while
+    the collector starts its workers), then restore the program's."""
+    ctx = mp_context(method)
+    previous = multiprocessing.get_start_method(allow_none=True)
+    multiprocessing.set_start_method(ctx.get_start_method(), force=True)
+    try:
+        yield ctx
+    finally:
+        multiprocessing.set_start_method(previous, force=True)
+
+
 class WorkerInit:
     """Runs first in each worker: caps torch threads and records the status dir.
 
@@ -115,8 +160,20 @@ def die_with_parent(parent: int) -> None:
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         return
-    if os.getppid() != parent:  # the parent died before prctl took effect
+    # the parent died before prctl took effect (a forkserver child's parent is the server,
+    # which exits with the main process: then the main process is gone)
+    if os.getppid() != parent and not _alive(parent):
         os._exit(1)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 #: Columns of a node's heartbeat row: env steps in all, steps into the current run, resets.

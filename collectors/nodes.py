@@ -118,7 +118,7 @@ class AgentNodes:
             self.dataset.set_rng(None)
         scheme = self._scheme = SharedMemWeightSyncScheme()
         try:
-            with _worker.child_environment(worker_threads):
+            with _worker.global_start_method(), _worker.child_environment(worker_threads):
                 return self._spawn(env_factory, frames_per_batch, max_steps_per_run,
                                    worker_threads, scheme, collector_kwargs)
         except BaseException:

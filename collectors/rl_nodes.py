@@ -37,23 +37,31 @@ class EvalModePolicy(TensorDictModuleBase):
     """Runs ``module`` in eval mode (batch-norm statistics, no dropout) and restores its modes.
 
     The workers act with it, while the learner trains the very same parameters in train mode.
+    ``epsilon``: when given, the epsilon-greedy module (``module[-1]``, TorchRL's
+    ``EGreedyModule``) acts with this value whatever the loaded weights hold (an evaluation's
+    fixed epsilon, where the nodes' copy carries the learner's schedule).
     """
 
-    def __init__(self, module: TensorDictModuleBase):
+    def __init__(self, module: TensorDictModuleBase, epsilon: float | None = None):
         super().__init__()
         self.module = module
         self.in_keys, self.out_keys = module.in_keys, module.out_keys
+        self.epsilon = epsilon
+        self._modules_list: list | None = None
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        modules = list(self.module.modules())
-        modes = [m.training for m in modules]
+        if self.epsilon is not None:
+            self.module[-1].eps.fill_(self.epsilon)
+        if self._modules_list is None:  # listed once: modules are not added after the first step
+            self._modules_list = list(self.module.modules())
+        modes = [m.training for m in self._modules_list]
         if not any(modes):  # a worker's acting copy: already in eval mode
             return self.module(tensordict)
         self.module.eval()
         try:
             return self.module(tensordict)
         finally:
-            for m, mode in zip(modules, modes):
+            for m, mode in zip(self._modules_list, modes):
                 m.training = mode
 
 

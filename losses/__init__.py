@@ -3,7 +3,7 @@
 - :class:`NLLLoss` — seed 000's imitation loss (``loss_nll`` + ``accuracy``).
 - :func:`make_dqn_loss`, :func:`make_target_updater`, :func:`make_egreedy_policy` — DQN (seed 002).
 - :class:`PPODepthLoss`, :class:`A2CDepthLoss` — NavA3C+D1D2 with depth auxiliaries (seed 003).
-- :mod:`losses.networks` — seed-000 CNN, Q-network, NavA3C+D1D2.
+- :mod:`losses.networks` — seed-000 CNN, Q-networks, NavA3C+D1D2.
 - :func:`depth_to_bins` — metric depth -> coarse depth classes; :class:`PrevActionReward` — env transform.
 """
 from losses.actor_critic import A2CDepthLoss, ActorCriticDepthLoss, PPODepthLoss
@@ -18,6 +18,7 @@ from losses.networks import (
     make_feature_q_network,
     make_pixel_q_network,
     make_nav_a3c_d1d2,
+    make_nav_q_network,
     make_q_network,
     make_seed000_policy,
 )
@@ -45,6 +46,7 @@ __all__ = [
     "make_dqn_loss",
     "make_egreedy_policy",
     "make_nav_a3c_d1d2",
+    "make_nav_q_network",
     "make_q_network",
     "make_seed000_policy",
     "make_target_updater",

@@ -28,7 +28,8 @@ from pipeline.config import help_text, make_config, parse_overrides
 
 #: Short names ``pipeline eval`` takes for its options.
 EVAL_ALIASES = {"suite": "world.test_suite", "textures": "world.test_textures",
-                "episodes": "eval.episodes", "layouts": "eval.layouts", "greedy": "eval.greedy"}
+                "episodes": "eval.episodes", "layouts": "eval.layouts", "greedy": "eval.greedy",
+                "epsilon": "eval.epsilon"}
 
 
 def _algo_in(argv) -> str:

@@ -34,7 +34,7 @@ class Algorithm:
     """'imitation' or 'rl': the loop that trains it."""
     summary: str
     network: str
-    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'wire-q-features' (dense Q-net on
+    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-q' (NavA3C's encoder + Q head), 'wire-q-features' (dense Q-net on
     the buzz wire's 46 features), 'wire-q-pixels' (FENet's trunk + a Q head), 'nav-a3c-d1d2'
     (CNN + 2 LSTMs)."""
     loss: str
@@ -51,6 +51,17 @@ class Algorithm:
 _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
              "world.test_suite": "labmaze-static", "nodes.count": 2, "optim.lr": 2.5e-4,
              "optim.lr_final": 1.0, "budget.minutes": 15.0, "eval.episodes": 8}
+
+#: The maze DQN (issue 14 item 7): seed 002's gamma = 0.4 made the +10 goal worth 0.1 five
+#: steps away and the seed-000 trunk cost 0.22 s per update (README). Mnih et al. 2013's
+#: network (NavA3C's encoder, 0.04 s), gamma 0.95 with 3-step double-DQN targets, epsilon
+#: 1 -> 0.02 over 100,000 frames, Adam 2.5e-4, 2 updates per 32-frame batch; evaluated at
+#: epsilon 0.05 (Mnih et al. 2015's protocol; PPO's evaluation samples its policy too).
+_MAZE_DQN = {**_RL_WORLD, "world.reward": "progress", "eval.epsilon": 0.05, "loss.gamma": 0.95, "loss.n_steps": 3,
+             "loss.double_dqn": True, "optim.lr": 2.5e-4, "optim.max_grad_norm": 10.0,
+             "replay.capacity": 100_000, "replay.min_size": 2_000,
+             "replay.updates_per_batch": 2, "explore.eps_end": 0.02,
+             "explore.eps_frames": 100_000, "budget.minutes": 30.0}
 
 #: Seed 002's Table 4.2 (DQN on features): epsilon 1 -> 1e-4 linear, gamma 0.4, batch 256,
 #: target update every 100 updates, 2000 steps before learning; 64x64 loop-camera views. Ours:
@@ -78,13 +89,9 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
               "disagreement"),
     Algorithm("bc", "imitation", "behaviour cloning: pi_t always drives, keep every state",
               "seed000", "nll", "expert", "all"),
-    Algorithm("dqn", "rl", "vision DQN (seed 002): epsilon-greedy nodes, frame-once replay, "
-              "target network", "seed000-q", "dqn", preset={
-                  **_RL_WORLD, "world.train_suite": "course-train",
-                  "world.test_suite": "course-test", "world.crop_bottom": True,
-                  "world.random_spawn": False, "world.reward": "progress", "loss.gamma": 0.4,
-                  "optim.lr": 1e-3, "optim.max_grad_norm": 10.0, "replay.capacity": 100_000,
-                  "replay.min_size": 2_000, "eval.episodes": 1}),
+    Algorithm("dqn", "rl", "vision DQN (seed 002's learner in the mazes): epsilon-greedy "
+              "nodes, frame-once replay, target network, on NavA3C's encoder", "nav-q", "dqn",
+              preset=dict(_MAZE_DQN)),
     Algorithm("wire-dqn-gt", "rl", "buzz-wire DQN on ground-truth features (seed 002's pi_GT)",
               "wire-q-features", "dqn", preset={**_WIRE, "wire.features": "truth",
                                                   "eval.video": False},

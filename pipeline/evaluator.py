@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import io
 import math
-import multiprocessing
 import os
 import pickle
 import queue
@@ -18,7 +17,7 @@ from collections.abc import Mapping
 
 import torch
 
-from collectors._worker import child_environment, die_with_parent
+from collectors._worker import child_environment, die_with_parent, mp_context
 from pipeline.evaluation import EvalSession, EvalSpec, snapshot_weights
 
 
@@ -89,7 +88,7 @@ class Evaluator:
             raise TypeError(f"the EvalSpec cannot be pickled for the evaluator process ({err}); "
                             "make env_factory and policy_factory importable top-level classes "
                             "or functions (or functools.partial of them)") from err
-        ctx = multiprocessing.get_context("spawn")
+        ctx = mp_context()
         self._jobs, self._results = ctx.Queue(), ctx.Queue()
         self._process = ctx.Process(
             target=_child_main, name="mindagger-evaluator", daemon=True,

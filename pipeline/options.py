@@ -273,6 +273,9 @@ class Eval:
     episodes: int = _opt(1, "seeded episodes per layout", lo=1)
     greedy: bool = _opt(False, "argmax actions; false samples the policy with a fixed seed",
                         algos=AC)
+    epsilon: float = _opt(0.0, "DQN: epsilon of the evaluation policy, drawn from the seeded "
+                          "episode's generator (0 = greedy; Nature DQN evaluates at 0.05)",
+                          algos=DQN, lo=0, hi=1)
     video: bool = _opt(True, "write an H.264 MP4 of the first episode of each evaluation")
     nice: int = _opt(5, "CPU niceness of the evaluation process (0-19): at nodes.nice it shares "
                      "the nodes' CPU, higher leaves more of it to them", lo=0, hi=19)
@@ -348,12 +351,13 @@ class Config:
 
 #: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
 RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
-             "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video", "eval.nice",
+             "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video",
+             "eval.nice", "eval.epsilon",
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
              "optim.nonfinite", "replay.disk_check")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
-                  "eval.video", "eval.greedy", "seed", "device", "wire.features", "wire.fenet",
+                  "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",
                   "noise.features", "noise.gaussian_blur", "noise.motion_blur")
 
 

@@ -22,6 +22,9 @@ from envs.actions import NUM_ACTIONS
 from pipeline.algorithms import algorithm
 from pipeline.checks import observed_size
 
+#: Network kinds acting through an epsilon-greedy Q policy (the DQN family).
+Q_NETWORKS = ("nav-q", "seed000-q", "wire-q-features", "wire-q-pixels")
+
 
 def env_options(cfg) -> dict:
     """``envs.NavConfig`` options of the training and evaluation worlds (suite apart)."""
@@ -192,7 +195,8 @@ def observation_spec(cfg) -> tuple[str, tuple, torch.dtype]:
 
 
 def build_network(kind: str, options: dict) -> nn.Module:
-    """The network of ``kind`` ('seed000', 'seed000-q', 'wire-q-features', 'nav-a3c-d1d2')."""
+    """The network of ``kind`` ('seed000', 'seed000-q', 'nav-q', 'wire-q-features',
+    'wire-q-pixels', 'nav-a3c-d1d2')."""
     from losses import Seed000Net, make_feature_q_network, make_nav_a3c_d1d2, make_q_network
 
     if kind == "wire-q-features":
@@ -209,8 +213,12 @@ def build_network(kind: str, options: dict) -> nn.Module:
                               num_actions=options.get("num_actions", NUM_ACTIONS))
     if kind == "nav-a3c-d1d2":
         return make_nav_a3c_d1d2(**options).network
+    if kind == "nav-q":
+        from losses import make_nav_q_network
+
+        return make_nav_q_network(options["in_hw"], options.get("num_actions", NUM_ACTIONS))
     raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q, wire-q-features, "
-                     "wire-q-pixels or nav-a3c-d1d2")
+                     "wire-q-pixels, nav-a3c-d1d2 or nav-q")
 
 
 def init_network(cfg, network: nn.Module) -> None:
@@ -265,20 +273,24 @@ class PolicyFactory:
             schedule = self.schedule if self.role == "nodes" else LearnerSchedule()
             return MixturePolicy(network, schedule, seed=cfg.seed,
                                  speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal)
-        if kind in ("seed000-q", "wire-q-features", "wire-q-pixels"):
+        if kind in Q_NETWORKS:
             from collectors.rl_nodes import EvalModePolicy
             from losses import make_egreedy_policy
 
             e = cfg.explore
-            return EvalModePolicy(make_egreedy_policy(network, eps_init=e.eps_init,
-                                                      eps_end=e.eps_end,
-                                                      annealing_num_steps=e.eps_frames))
+            policy = make_egreedy_policy(network, eps_init=e.eps_init, eps_end=e.eps_end,
+                                         annealing_num_steps=e.eps_frames)
+            return EvalModePolicy(policy, epsilon=cfg.eval.epsilon if self.role == "eval"
+                                  else None)
         return nav_policy(network)
 
     def exploration(self) -> str:
         """How the evaluation samples: 'deterministic' (argmax) or 'random' (seeded draws)."""
-        if algorithm(self.cfg.algo).network == "nav-a3c-d1d2" and not self.cfg.eval.greedy:
+        kind = algorithm(self.cfg.algo).network
+        if kind == "nav-a3c-d1d2" and not self.cfg.eval.greedy:
             return "random"
+        if kind in Q_NETWORKS and self.role == "eval" and self.cfg.eval.epsilon > 0:
+            return "random"  # epsilon-greedy: TorchRL's EGreedyModule acts only when random
         return "deterministic"
 
 

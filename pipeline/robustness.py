@@ -24,8 +24,9 @@ from __future__ import annotations
 
 import json
 from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
+
+from collectors._worker import mp_context
 
 SUITES = ("wire-sine-50", "wire-multisine-50")
 #: condition -> the evaluation options it sets.
@@ -93,7 +94,7 @@ def robustness(run_dir, fenet: str = "", layouts: int = 0, workers: int = 2) -> 
     jobs = evaluations(run_dir, fenet, layouts)
     for _, _, options in jobs[:1]:
         require_fenet(RunDir.read(run_dir, options).config)
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp_context()) as pool:
         metrics = list(pool.map(_evaluate, [(str(run_dir), o) for _, _, o in jobs]))
     results = [{"suite": s, "condition": c, "successes": int(m["successes"]),
                 "episodes": int(m["episodes"]), "success_lo": m["success_lo"],

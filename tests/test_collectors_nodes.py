@@ -92,6 +92,7 @@ def test_two_nodes_grow_the_dataset_stamp_versions_and_shut_down(tmp_path):
 
 
 @pytest.mark.parametrize("hard", [False, True], ids=["raises", "dies"])
+@pytest.mark.serial
 def test_a_failing_node_is_reported_and_written_states_are_kept(tmp_path, hard):
     env_factory = functools.partial(faulty_env, faulty_seed=node_seeds(3, 2)[1], hard=hard)
     nodes, dataset = build(tmp_path, env_factory, algorithm="dagger")
@@ -115,3 +116,28 @@ def test_a_failing_node_is_reported_and_written_states_are_kept(tmp_path, hard):
     with pytest.raises(AgentNodeError):
         nodes.check()  # the failure stays reported
     assert len(make_dataset(tmp_path, SIZE, capacity=20_000)) >= kept
+
+
+def _parent_and_modules(queue):
+    import sys
+
+    queue.put((os.getppid(), "torchrl" in sys.modules))
+
+
+def test_workers_start_from_the_fork_server_and_the_programs_start_method_stays():
+    import multiprocessing
+
+    from collectors import _worker
+
+    before = multiprocessing.get_start_method()  # 'spawn': import torchrl sets it
+    with _worker.global_start_method() as ctx:
+        assert multiprocessing.get_start_method() == "forkserver"
+        queue = ctx.Queue()
+        child = ctx.Process(target=_parent_and_modules, args=(queue,))
+        child.start()
+        parent, preloaded = queue.get(timeout=60)
+        child.join(timeout=60)
+    assert multiprocessing.get_start_method() == before
+    assert parent != os.getpid() and preloaded  # forked by the server, torchrl already there
+    with pytest.raises(ValueError, match="MINDAGGER_START_METHOD='fork'"):
+        _worker.mp_context("fork")

@@ -139,6 +139,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.serial
 def test_a_fork_that_cannot_render_fails_fast_with_the_fix(tmp_path):
     result = run_script(tmp_path, NESTED.format(options=WORLDS["mindagger/Course-v0"]), 90,
                         LP_NUM_THREADS="1")

@@ -36,6 +36,7 @@ def whole(rows) -> bool:
                  & (rows["pixels"].flatten(1).amax(1) > 0)).all())
 
 
+@pytest.mark.serial
 def test_a_node_killed_by_sigbus_mid_write_is_named_and_the_dataset_resumes_whole(tmp_path):
     nodes, dataset = build(tmp_path, num_nodes=1)
     pixels = tmp_path / "dataset" / "storage" / "pixels.memmap"
@@ -65,6 +66,7 @@ def test_a_node_killed_by_sigbus_mid_write_is_named_and_the_dataset_resumes_whol
     assert len(reopened) == kept + 5
 
 
+@pytest.mark.serial
 def test_a_hung_node_is_reported_with_its_layout_and_step_and_stopped(tmp_path):
     nodes, dataset = build(tmp_path, num_nodes=2, stall_seconds=4)
     try:
@@ -90,6 +92,7 @@ def test_a_hung_node_is_reported_with_its_layout_and_step_and_stopped(tmp_path):
     assert f"layout {error.status['layout_id']}" in str(error)
 
 
+@pytest.mark.serial
 def test_an_rl_learner_waiting_for_a_hung_worker_keeps_its_budget_then_gets_the_error(tmp_path):
     factory = WorldFactory("course-test", "static", {"image_size": (16, 16), "depth": False})
     policy = EvalModePolicy(make_egreedy_policy(make_q_network(in_hw=(16, 16))))

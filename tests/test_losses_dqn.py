@@ -102,6 +102,26 @@ def test_egreedy_linear_decay_and_greedy_at_the_end():
     assert (out["action"] == out["action_value"].argmax(-1)).float().mean() > 0.95
 
 
+def test_evaluation_epsilon_replaces_the_loaded_schedule_value():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from collectors.rl_nodes import EvalModePolicy
+
+    td = fake_transitions(256, (30, 40)).exclude("action")
+    for eps, random_share in ((0.0, 0.0), (1.0, 0.75)):  # 1.0: uniform over 4 actions
+        policy = EvalModePolicy(make_egreedy_policy(make_q_network(in_hw=(30, 40)).eval()),
+                                epsilon=eps)
+        policy.load_state_dict({**policy.state_dict(), "module.module.1.eps": torch.tensor(0.5)})
+        torch.manual_seed(0)
+        with set_exploration_type(ExplorationType.RANDOM):
+            out = policy(td.clone())
+        off_greedy = (out["action"] != out["action_value"].argmax(-1)).float().mean().item()
+        assert off_greedy == pytest.approx(random_share, abs=0.08)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):  # greedy whatever epsilon
+            out = policy(td.clone())
+        assert torch.equal(out["action"], out["action_value"].argmax(-1))
+
+
 def test_dqn_on_collector_batch_and_options():
     loss = make_dqn_loss(make_q_network(in_hw=(30, 40)), gamma=0.4)
     out = loss(fake_transitions(8, (30, 40)))

@@ -4,7 +4,8 @@ import torch
 from tensordict import TensorDict
 
 from losses.fake_batches import fake_sequences
-from losses.networks import Seed000Net, Seed000Trunk, last_kernel, make_nav_a3c_d1d2, make_q_network
+from losses.networks import (NavQNet, Seed000Net, Seed000Trunk, last_kernel, make_nav_a3c_d1d2,
+                             make_nav_q_network, make_q_network)
 from losses.networks import reactive
 from torchrl.modules import set_recurrent_mode
 
@@ -70,6 +71,21 @@ def test_q_network_shares_trunk_and_writes_torchrl_keys():
     assert torch.equal(td["action"], td["action_value"].argmax(-1))
     q_params = {id(p) for p in qnet.parameters()}
     assert all(id(p) in q_params for p in policy_net.trunk.parameters())
+
+
+def test_nav_q_network_is_mnih_2013s_dqn_on_navs_encoder():
+    net = NavQNet((48, 64), num_actions=4)
+    convs = [m for m in net.encoder.convs if isinstance(m, torch.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size, c.stride) for c in convs] == [
+        (16, (8, 8), (4, 4)), (32, (4, 4), (2, 2))]
+    assert net.encoder.conv_dim == 32 * 4 * 6  # 48x64 -> 11x15 -> 4x6
+    qnet = make_nav_q_network((48, 64))
+    td = qnet(TensorDict({"pixels": _pixels(3, 48, 64)}, [3]))
+    assert td["action_value"].shape == (3, 4) and td["action"].shape == (3,)
+    assert torch.equal(td["action"], td["action_value"].argmax(-1))
+    assert net(_pixels(2, 5, 48, 64)).shape == (2, 5, 4)  # any batch dims
+    with pytest.raises(ValueError, match="at least 20x20"):
+        NavQNet((16, 32))
 
 
 def test_nav_network_shapes():

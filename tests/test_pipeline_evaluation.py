@@ -184,6 +184,7 @@ def work_while_busy(evaluator, limit):
     return count
 
 
+@pytest.mark.serial
 def test_the_evaluator_runs_off_the_main_path_and_matches_in_process(frames):
     spec = mixture_spec(layouts=[0, 1, 2])
     weights = mixture_weights(frames, seed=2)
@@ -218,6 +219,7 @@ def test_a_failing_policy_factory_reaches_the_main_process_with_its_traceback():
     assert "Traceback" in info.value.child_traceback and "eval_factories.py" in str(info.value)
 
 
+@pytest.mark.serial
 def test_a_killed_evaluator_is_reported_not_waited_for(frames):
     evaluator = Evaluator(mixture_spec(layouts=[0]))
     try:

@@ -25,9 +25,10 @@ from pipeline.families import train
 COMMON = {"eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
           "minutes": "0", "log.every_updates": "5"}
 FAMILY = {
+    # 3-second (30-step) episodes: every evaluation and node run of a smoke test is short
     "imitation": {"image_size": "16,32", "nodes": "1", "batch_size": "16", "min_size": "16",
-                  "updates_per_push": "5"},
-    "dqn": {"image_size": "16,32", "frames_per_batch": "16", "time_limit": "3",
+                  "updates_per_push": "5", "time_limit": "3"},
+    "dqn": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3", "eval.episodes": "2",
             "replay.capacity": "2000", "replay.min_size": "32", "batch_size": "16",
             "updates_per_batch": "2", "n_steps": "3", "double_dqn": "true"},
     "ac": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3",
@@ -156,7 +157,7 @@ def _agent_matches_policy_file(run, algo):
 def _network_action(network, kind, td) -> int:
     if kind == "seed000":
         return int(network(td["pixels"][None]).argmax(-1))
-    if kind in ("seed000-q", "wire-q-features", "wire-q-pixels"):
+    if kind in parts.Q_NETWORKS:
         return int(network(td.clone())["action"])
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -216,7 +217,8 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
 
 
 def _children(pid: int) -> list[int]:
-    """Spawned worker processes (children of children included) of ``pid``."""
+    """Worker processes (spawned, or forked by the fork server; children of children
+    included) of ``pid``."""
     found, pending = [], [pid]
     while pending:
         parent = pending.pop()
@@ -224,7 +226,7 @@ def _children(pid: int) -> list[int]:
             kids = [int(k) for k in task.read_text().split()]
             found += kids
             pending += kids
-    return [k for k in found if "spawn_main" in _cmdline(k)]
+    return [k for k in found if "spawn_main" in _cmdline(k) or "forkserver" in _cmdline(k)]
 
 
 def _cmdline(pid: int) -> str:

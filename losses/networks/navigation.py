@@ -206,3 +206,25 @@ def make_nav_a3c_d1d2(config: NavNetConfig | None = None, **overrides) -> NavMod
         return_log_prob=True,
     )
     return NavModules(network=network, core=core, policy=policy, config=cfg)
+
+
+class NavQNet(nn.Module):
+    """pixels -> Q-values: NavA3C's encoder (Mnih et al. 2013's DQN: Conv 8x8/4 (16), Conv
+    4x4/2 (32), Linear 256) and a linear Q head; no recurrence, no depth heads."""
+
+    def __init__(self, in_hw=(48, 64), num_actions: int = 4, feature_dim: int = 256) -> None:
+        super().__init__()
+        self.encoder = NavEncoder(NavNetConfig(in_hw=tuple(in_hw), feature_dim=feature_dim))
+        self.head = nn.Linear(feature_dim, int(num_actions))
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(pixels)[1])
+
+
+def make_nav_q_network(in_hw=(48, 64), num_actions: int = 4, *, in_key: str = "pixels"):
+    """:class:`NavQNet` as a TorchRL ``QValueActor`` (``action_value``, ``chosen_action_value``
+    and the greedy ``action``)."""
+    from torchrl.modules import QValueActor
+
+    return QValueActor(NavQNet(in_hw, num_actions), in_keys=[in_key],
+                       spec=CategoricalSpec(int(num_actions)), action_space="categorical")
