@@ -20,7 +20,9 @@ import ctypes.util
 import json
 import multiprocessing
 import os
+import select
 import signal
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -150,20 +152,40 @@ class WorkerInit:
 
 
 def die_with_parent(parent: int) -> None:
-    """Make this worker exit when the main process dies (even by ``kill -9``), on Linux.
+    """Make this worker exit when the main process ``parent`` dies (even by ``kill -9``), on
+    Linux.
 
     Otherwise orphaned nodes would go on writing into the dataset of a dead run, which a
-    resumed run reopens. Elsewhere this is a no-op.
+    resumed run reopens. A spawned worker's parent is the main process: the kernel's
+    parent-death signal does it. A fork-server child's parent is the server, which stays up
+    while any child holds its "alive" pipe (each child does): such a child watches the main
+    process itself (a pidfd, or a poll every 0.5 s where there is none). Elsewhere a no-op.
     """
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         return
-    # the parent died before prctl took effect (a forkserver child's parent is the server,
-    # which exits with the main process: then the main process is gone)
-    if os.getppid() != parent and not _alive(parent):
+    if os.getppid() == parent:
+        return
+    if not _alive(parent):  # the parent died before this could take effect
         os._exit(1)
+    threading.Thread(target=_exit_when_gone, args=(parent,), daemon=True,
+                     name="mindagger-parent-watch").start()
+
+
+def _exit_when_gone(pid: int) -> None:
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        fd = None
+    except (AttributeError, OSError):  # no pidfd (kernel < 5.3): poll
+        while _alive(pid):
+            time.sleep(0.5)
+        fd = None
+    if fd is not None:
+        select.select([fd], [], [])  # readable once the process has exited
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _alive(pid: int) -> bool:

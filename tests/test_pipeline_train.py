@@ -144,7 +144,9 @@ def _agent_matches_policy_file(run, algo):
     network.load_state_dict(payload["state_dict"])
     network.eval()
     env = parts.world_factory(run.config, run.config.world.test_suite)(seed=3)
-    agent = load_agent(run.path, **({"eval.greedy": "true"} if algo in ("ppo", "a3c") else {}))
+    greedy = ({"eval.greedy": "true"} if algo in ("ppo", "a3c")
+              else {"eval.epsilon": "0"} if algo in DQN else {})
+    agent = load_agent(run.path, **greedy)
     td = env.reset()
     for _ in range(5):
         agent.reset()
@@ -201,7 +203,8 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
         deadline = time.monotonic() + 10
         while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not any(_alive(pid) for pid in workers), "orphaned processes kept running"
+        left = {pid: _cmdline(pid).replace("\0", " ")[:120] for pid in workers if _alive(pid)}
+        assert not left, f"orphaned processes kept running: {left}"
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)
