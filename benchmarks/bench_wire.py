@@ -63,6 +63,7 @@ def replay_ratio(steps: int, expert: bool) -> tuple[float, float]:
     """(bytes per transition / raw frame bytes, mean episode length) of a pixel replay."""
     from collectors.frame_replay import FrameReplay
     from tensordict import TensorDict
+    from torchrl.envs.utils import step_mdp
 
     env = envs.make_env(family="buzzwire", suite="wire-sine-50", seed=0, reward="end_to_end")
     rng = np.random.default_rng(0)
@@ -72,7 +73,7 @@ def replay_ratio(steps: int, expert: bool) -> tuple[float, float]:
         td = env.step(td.set("action", torch.tensor(action)))
         rows.append(td.clone())
         episodes += bool(td["next", "done"])
-        td = env.reset() if td["next", "done"] else td["next"]
+        td = env.reset() if td["next", "done"] else step_mdp(td)  # same keys as a reset's
     batch = torch.stack(rows)
     batch.set(("collector", "traj_ids"), torch.cumsum(torch.cat([torch.zeros(1, dtype=torch.long),
               batch["next", "done"].reshape(-1)[:-1].long()]), 0))
