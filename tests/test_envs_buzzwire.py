@@ -190,3 +190,26 @@ def test_frame_shows_the_wire_and_the_loop():
     # The wire runs along u (image up) through the middle column; blue left, green right.
     assert red[:, 28:36].sum() > 40 and not red[:, :20].any() and not red[:, 44:].any()
     assert blue[:, :32].sum() > 5 and green[:, 32:].sum() > 5 and not blue[:, 32:].any()
+
+
+@pytest.mark.parametrize("suite, size", [("wire-sine-50", (64, 64)), ("wire-multisine-50", (48, 64))])
+def test_the_loop_camera_draws_only_the_wire_in_view_and_sees_the_same_pixels(suite, size):
+    from envs.buzzwire.world import SEGMENT, BuzzWorld
+
+    culled, full = BuzzWorld(size), BuzzWorld(size, cull=False)
+    rng = np.random.default_rng(0)
+    drawn = []
+    for wire in load_wires(suite)[:3]:
+        curve = wire.curve()
+        for world in (culled, full):
+            world.load(curve.resample(SEGMENT))
+        for s in np.linspace(0.0, curve.s[-1], 12):  # along the wire, off it, any heading
+            x, y = curve.point(s) + rng.uniform(-0.05, 0.05, 2)
+            theta = curve.angle(s) + rng.uniform(-1.0, 1.0)
+            for world in (culled, full):
+                world.set_pose(x, y, theta)
+            assert np.array_equal(culled.render(), full.render())
+            drawn.append(int((culled.physics.model.geom_group == 0).sum()))
+    assert max(drawn) < 40  # of up to 100 capsules, and the loop
+    top = culled.render_top_down(64)  # the top-down picture still shows the whole wire
+    assert np.array_equal(top, full.render_top_down(64))

@@ -31,6 +31,10 @@ RING_HALF_HEIGHT = 0.025
 CAMERA_HEIGHT = 0.3
 VIEW_RADIUS = 0.1     # half the side of the ground region the loop camera sees
 HIDDEN_GROUP = 5
+#: Wire capsules outside the loop camera's view this frame: the loop camera skips them (each
+#: drawn geom costs software GL ~23 us: 61 of them 1.55 ms a frame, 12 of them 0.41 ms), the
+#: top-down camera draws them.
+OUT_OF_VIEW_GROUP = 2  # one of the groups MuJoCo draws by default (0-2)
 TOP_DOWN_MAX = 640
 _BLUE, _GREEN = (0.15, 0.3, 0.95, 1), (0.1, 0.75, 0.2, 1)
 
@@ -103,8 +107,14 @@ class BuzzWorld:
         render: make the loop camera; False skips it (features and experts only).
     """
 
-    def __init__(self, image_size=(64, 64), render: bool = True):
+    def __init__(self, image_size=(64, 64), render: bool = True, cull: bool = True):
         self.physics = mjcf.Physics.from_mjcf_model(build_model(image_size))
+        height, width = image_size
+        # ground points the loop camera can see lie within the view's half-diagonal; a
+        # capsule reaches half a segment (and its radius) beyond its centre; 1 cm to spare
+        self._cull_radius = (VIEW_RADIUS * math.hypot(1.0, width / height) + SEGMENT / 2
+                             + WIRE_RADIUS + 0.01) if cull else math.inf
+        self._mid, self._laid = np.zeros((POOL, 2)), 0
         model = self.physics.model
         self._bodies = np.array([model.name2id(f"wire_{i}", "body") for i in range(POOL)])
         self._geoms = np.array([model.name2id(f"wire_{i}", "geom") for i in range(POOL)])
@@ -113,8 +123,8 @@ class BuzzWorld:
         loop = model.name2id("loop", "body")
         self._loop_geoms = set(np.nonzero(model.geom_bodyid == loop)[0].tolist())
         self._wire_geoms = set(self._geoms.tolist())
-        self.eye = Camera(self.physics, "eye", *image_size, hidden_groups=(HIDDEN_GROUP,)) \
-            if render else None
+        self.eye = Camera(self.physics, "eye", *image_size,
+                          hidden_groups=(HIDDEN_GROUP, OUT_OF_VIEW_GROUP)) if render else None
         self._top = TopDown(self.physics, TOP_DOWN_MAX, hidden_groups=(HIDDEN_GROUP,))
 
     def load(self, points: np.ndarray, finish=None) -> None:
@@ -137,6 +147,7 @@ class BuzzWorld:
         data.mocap_pos[self._mocap], data.mocap_quat[self._mocap] = pos, quat
         model.body_pos[self._bodies], model.body_quat[self._bodies] = pos, quat
         model.geom_group[self._geoms] = np.where(np.arange(POOL) < n, 0, HIDDEN_GROUP)
+        self._mid[:n], self._laid = mid, n
         model.geom_pos[self._finish] = (*(points[-1] if finish is None else finish), 0.0)
 
     def set_pose(self, x: float, y: float, theta: float) -> None:
@@ -159,6 +170,10 @@ class BuzzWorld:
         if self.eye is None:
             raise RuntimeError("this world was built with render=False; build it with "
                                "render=True to get pixels")
+        x, y = self.physics.data.qpos[:2]
+        n = self._laid
+        near = np.hypot(self._mid[:n, 0] - x, self._mid[:n, 1] - y) <= self._cull_radius
+        self.physics.model.geom_group[self._geoms[:n]] = np.where(near, 0, OUT_OF_VIEW_GROUP)
         return self.eye.render(False)[0]
 
     def render_top_down(self, size: int = 320) -> np.ndarray:
