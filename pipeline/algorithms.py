@@ -34,9 +34,9 @@ class Algorithm:
     """'imitation' or 'rl': the loop that trains it."""
     summary: str
     network: str
-    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-q' (NavA3C's encoder + Q head), 'wire-q-features' (dense Q-net on
-    the buzz wire's 46 features), 'wire-q-pixels' (FENet's trunk + a Q head), 'nav-a3c-d1d2'
-    (CNN + 2 LSTMs)."""
+    """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-q' (NavA3C's encoder + Q head),
+    'wire-q-features' (dense Q-net on the buzz wire's 46 features), 'wire-q-pixels' (FENet's
+    trunk + a Q head), 'nav-a3c-d1d2' (CNN + 2 LSTMs)."""
     loss: str
     """'nll', 'dqn', 'ppo-depth' or 'a2c-depth'."""
     schedule: str | None = None
@@ -57,8 +57,8 @@ _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
 #: network (NavA3C's encoder, 0.04 s), gamma 0.95 with 3-step double-DQN targets, epsilon
 #: 1 -> 0.02 over 100,000 frames, Adam 2.5e-4, 2 updates per 32-frame batch; evaluated at
 #: epsilon 0.05 (Mnih et al. 2015's protocol; PPO's evaluation samples its policy too).
-_MAZE_DQN = {**_RL_WORLD, "world.reward": "progress", "eval.epsilon": 0.05, "loss.gamma": 0.95, "loss.n_steps": 3,
-             "loss.double_dqn": True, "optim.lr": 2.5e-4, "optim.max_grad_norm": 10.0,
+_MAZE_DQN = {**_RL_WORLD, "world.reward": "progress", "eval.epsilon": 0.05,
+             "loss.gamma": 0.95, "loss.n_steps": 3, "loss.double_dqn": True, "optim.lr": 2.5e-4, "optim.max_grad_norm": 10.0,
              "replay.capacity": 100_000, "replay.min_size": 2_000,
              "replay.updates_per_batch": 2, "explore.eps_end": 0.02,
              "explore.eps_frames": 100_000, "budget.minutes": 30.0}

@@ -88,10 +88,7 @@ def features(curve: Curve, pose, s: float, future_radius: float) -> np.ndarray:
     relative = math.remainder(curve.angle(s) - pose[2], math.tau)
     orientation = np.zeros(21, np.float32)
     orientation[_bin(relative, -math.pi / 2, math.pi / 2, 21)] = 1.0
-    ahead = curve.point(s + future_radius)
-    dx, dy = float(ahead[0]) - pose[0], float(ahead[1]) - pose[1]
-    c, sn = math.cos(pose[2]), math.sin(pose[2])
-    u, w = c * dx + sn * dy, -sn * dx + c * dy  # to_loop_frame of one point
+    u, w = to_loop_frame(curve.point(s + future_radius)[None], pose)[0]
     future = np.zeros(9, np.float32)
     future[_bin(math.atan2(w, u), -math.pi / 2, math.pi / 2, 9)] = 1.0
     return np.concatenate(out + [orientation, future])
