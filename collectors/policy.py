@@ -82,11 +82,19 @@ class MixturePolicy(TensorDictModuleBase):
         no_reversal: the learner never takes the turn opposite to the action executed on the
             previous step of the run (see :func:`forbid_turn_reversal`).
         pixels_key: observation key fed to the learner.
+        epsilon: share of the learner's steps that take a uniformly random action (among those
+            ``no_reversal`` allows) instead of the argmax, drawn from torch's global generator
+            (an evaluation seeds it per episode); ``learner_action`` stays the argmax. 0 (the
+            default, seed 000's rule) always takes the argmax.
     """
 
     def __init__(self, learner: nn.Module, schedule: Schedule | None = None, *, seed: int = 0,
-                 speed: bool = False, pixels_key: str = "pixels", no_reversal: bool = False):
+                 speed: bool = False, pixels_key: str = "pixels", no_reversal: bool = False,
+                 epsilon: float = 0.0):
         super().__init__()
+        if not 0.0 <= float(epsilon) <= 1.0:
+            raise ValueError(f"epsilon={epsilon} must lie in [0, 1] (a share of the steps)")
+        self.epsilon = float(epsilon)
         if not isinstance(learner, nn.Module):
             raise TypeError(f"learner must be an nn.Module mapping pixels to logits, got "
                             f"{type(learner).__name__}.")
@@ -152,17 +160,26 @@ class MixturePolicy(TensorDictModuleBase):
             version = -1 if not isinstance(version, torch.Tensor) else int(version.reshape(-1)[0])
             self.start_run(node, version)
 
-    def _decide(self, logits: torch.Tensor, is_init) -> torch.Tensor:
-        """The learner's action: argmax, with ``no_reversal`` never the opposite of the turn
+    def _allowed_logits(self, logits: torch.Tensor, is_init) -> torch.Tensor:
+        """``logits`` with ``no_reversal``'s rule applied: never the opposite of the turn
         executed on the previous step of the same run."""
         if not self.no_reversal:
-            return logits.argmax(-1)
+            return logits
         last = self._last_action
         if last is None or last.shape != logits.shape[:-1]:
             last = torch.full(logits.shape[:-1], -1, dtype=torch.int64)
         if is_init is not None:
             last = torch.where(is_init.reshape(last.shape), torch.full_like(last, -1), last)
-        return forbid_turn_reversal(logits, last).argmax(-1)
+        return forbid_turn_reversal(logits, last)
+
+    def _explore(self, action: torch.Tensor, allowed_logits: torch.Tensor) -> torch.Tensor:
+        """``action`` where an ``epsilon`` draw says so, else a uniformly random allowed one."""
+        if self.epsilon <= 0:
+            return action
+        random_step = torch.rand(action.shape) < self.epsilon
+        allowed = torch.isfinite(allowed_logits).reshape(-1, allowed_logits.shape[-1])
+        uniform = torch.multinomial(allowed.float(), 1).reshape(action.shape)
+        return torch.where(random_step, uniform, action)
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -176,10 +193,11 @@ class MixturePolicy(TensorDictModuleBase):
         t, alpha, version = self._run
         logits = self._logits(tensordict)
         probs = logits.softmax(-1)
-        learner_action = self._decide(logits, tensordict.get("is_init", None))
+        allowed = self._allowed_logits(logits, tensordict.get("is_init", None))
+        learner_action = allowed.argmax(-1)
         expert = expert.reshape(learner_action.shape).to(learner_action.dtype)
         expert_used = self.schedule.expert_mask(alpha, probs, self._node_generator(node))
-        action = torch.where(expert_used, expert, learner_action)
+        action = torch.where(expert_used, expert, self._explore(learner_action, allowed))
         self._last_action = action.clone()
         out = {"logits": logits, "probs": probs, "entropy": policy_entropy(probs),
                "learner_action": learner_action, "action": action, "expert_used": expert_used,

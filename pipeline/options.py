@@ -61,6 +61,11 @@ class World:
     test_suite: str = _opt("course-test", "held-out layouts of the evaluation (never trained on)")
     time_limit: float = _opt(30.0, "episode length in simulated seconds (10 steps per second)",
                              lo=0, lo_open=True, algos=MAZE)
+    expert: str = _opt("demo", "who labels every state (expert_action): 'demo' (pi_t, the "
+                       "layout's one demonstration and, off it, the way to its nearest cell: "
+                       "seed 000) or 'geodesic' (the shortest path to the goal from anywhere: "
+                       "seed 001's expert, full map knowledge)", choices=("demo", "geodesic"),
+                       algos=IMITATION)
     speed_action: bool = _opt(False, "drive at the softmax probability of the chosen action "
                               "(seed 000 section 4)", algos=IMITATION)
     random_spawn: bool = _opt(True, "spawn on a random cell with a random heading (DMLab's "
@@ -273,9 +278,10 @@ class Eval:
     episodes: int = _opt(1, "seeded episodes per layout", lo=1)
     greedy: bool = _opt(False, "argmax actions; false samples the policy with a fixed seed",
                         algos=AC)
-    epsilon: float = _opt(0.0, "DQN: epsilon of the evaluation policy, drawn from the seeded "
+    epsilon: float = _opt(0.0, "share of the evaluation's steps that take a uniformly random "
+                          "action instead of the network's argmax, drawn from the seeded "
                           "episode's generator (0 = greedy; Nature DQN evaluates at 0.05)",
-                          algos=DQN, lo=0, hi=1)
+                          algos=IMITATION + DQN, lo=0, hi=1)
     video: bool = _opt(True, "write an H.264 MP4 of the first episode of each evaluation")
     nice: int = _opt(5, "CPU niceness of the evaluation process (0-19): at nodes.nice it shares "
                      "the nodes' CPU, higher leaves more of it to them", lo=0, hi=19)

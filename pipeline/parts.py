@@ -32,7 +32,7 @@ def env_options(cfg) -> dict:
     options = {"image_size": tuple(w.image_size), "crop_bottom": w.crop_bottom,
                "time_limit": w.time_limit, "depth": uses_depth(cfg)}
     if cfg.family == "imitation":
-        return {**options, "speed_action": w.speed_action}
+        return {**options, "speed_action": w.speed_action, "expert": w.expert}
     return {**options, "random_spawn": w.random_spawn, "goal_reward": w.goal_reward,
             "death_reward": w.death_reward, "apple_reward": w.apple_reward,
             "progress_reward": w.progress_scale if w.reward == "progress" else 0.0}
@@ -272,7 +272,8 @@ class PolicyFactory:
 
             schedule = self.schedule if self.role == "nodes" else LearnerSchedule()
             return MixturePolicy(network, schedule, seed=cfg.seed,
-                                 speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal)
+                                 speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal,
+                                 epsilon=cfg.eval.epsilon if self.role == "eval" else 0.0)
         if kind in Q_NETWORKS:
             from collectors.rl_nodes import EvalModePolicy
             from losses import make_egreedy_policy
@@ -291,6 +292,7 @@ class PolicyFactory:
             return "random"
         if kind in Q_NETWORKS and self.role == "eval" and self.cfg.eval.epsilon > 0:
             return "random"  # epsilon-greedy: TorchRL's EGreedyModule acts only when random
+        # (the imitation policy draws its epsilon steps whatever the exploration type)
         return "deterministic"
 
 

@@ -252,3 +252,40 @@ def test_forbid_turn_reversal_masks_only_the_opposite_turn():
     assert torch.isinf(masked).tolist() == [[False] * 4, [False] * 4, [False] * 4,
                                             [False, False, False, True],
                                             [False, False, True, False]]
+
+
+def test_epsilon_takes_seeded_uniform_actions_on_that_share_of_the_learners_steps():
+    data = states(4000)
+
+    def act(epsilon, seed=0, **kw):
+        torch.manual_seed(seed)  # an evaluation seeds torch's generator per episode
+        return MixturePolicy(PixelMeanNet(), DaggerSchedule(beta0=0.0), epsilon=epsilon,
+                             **kw)(data.clone())
+
+    greedy = act(0.0)
+    assert torch.equal(greedy["action"], greedy["learner_action"])
+    off = act(0.2)
+    assert torch.equal(off["learner_action"], greedy["learner_action"])  # still the argmax
+    share = (off["action"] != off["learner_action"]).float().mean()
+    assert 0.12 < share < 0.18  # 0.2 x 3/4 of the random draws differ from the argmax
+    assert torch.equal(act(0.2)["action"], off["action"])  # the same seed, the same draws
+    assert not torch.equal(act(0.2, seed=1)["action"], off["action"])
+    every = act(1.0)["action"]
+    assert torch.bincount(every, minlength=4).min() > 800  # uniform over the 4 actions
+    expert = MixturePolicy(PixelMeanNet(), ExpertSchedule(), epsilon=1.0)(data.clone())
+    assert torch.equal(expert["action"], expert["expert_action"])  # pi_t's steps are its own
+    with pytest.raises(ValueError, match="epsilon"):
+        MixturePolicy(PixelMeanNet(), epsilon=1.5)
+
+
+def test_epsilon_draws_respect_the_no_reversal_rule():
+    views = [torch.full((1, 4, 4, 3), 255 if k % 2 == 0 else 0, dtype=torch.uint8)
+             for k in range(400)]
+    torch.manual_seed(0)
+    policy = MixturePolicy(AlternatingTurns(), DaggerSchedule(beta0=0.0), no_reversal=True,
+                           epsilon=1.0)
+    actions = [int(policy(TensorDict(pixels=p, expert_action=torch.zeros(1, dtype=torch.int64),
+                                     is_init=torch.tensor([k == 0]), batch_size=[1]))["action"])
+               for k, p in enumerate(views)]
+    pairs = set(zip(actions, actions[1:]))
+    assert (2, 3) not in pairs and (3, 2) not in pairs and len(set(actions)) == 4

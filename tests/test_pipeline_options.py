@@ -109,3 +109,24 @@ def test_config_round_trips_through_its_json(tmp_path):
         run = RunDir.create(config)
         again = RunDir.read(run.path).config
         assert again == config and math.isclose(again.optim.lr, 0.002)
+
+
+def test_world_expert_chooses_who_labels_the_imitation_states():
+    from pipeline import parts
+
+    assert parts.env_options(make_config("mindagger"))["expert"] == "demo"  # pi_t, seed 000
+    assert parts.env_options(make_config("dagger", {"expert": "geodesic"}))["expert"] == "geodesic"
+    with pytest.raises(ConfigError, match="expert"):
+        make_config("mindagger", {"expert": "oracle"})
+    with pytest.raises(ConfigError, match="applies to"):
+        make_config("ppo", {"world.expert": "geodesic"})
+
+
+def test_eval_epsilon_reaches_only_the_imitation_evaluation_policy():
+    from pipeline import parts
+
+    cfg = make_config("mindagger", {"eval.epsilon": "0.1", "image_size": "16,32"})
+    net = parts.build_network(*parts.network_spec(cfg))
+    assert parts.PolicyFactory(cfg, "eval").wrap(net).epsilon == 0.1
+    assert parts.PolicyFactory(cfg, "nodes").wrap(net).epsilon == 0.0  # the nodes act greedily
+    assert parts.PolicyFactory(make_config("mindagger"), "eval").wrap(net).epsilon == 0.0
