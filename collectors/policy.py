@@ -173,7 +173,7 @@ class MixturePolicy(TensorDictModuleBase):
         return forbid_turn_reversal(logits, last)
 
     def _explore(self, action: torch.Tensor, allowed_logits: torch.Tensor) -> torch.Tensor:
-        """``action`` where an ``epsilon`` draw says so, else a uniformly random allowed one."""
+        """``action``, except where a draw below ``epsilon`` takes a uniformly random allowed one."""
         if self.epsilon <= 0:
             return action
         random_step = torch.rand(action.shape) < self.epsilon
