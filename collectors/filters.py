@@ -5,7 +5,8 @@ They run on ``ReplayBuffer.extend`` (TorchRL's inverse path, like ``PolicyAgeFil
 (``sample``) they are the identity.
 
 * :class:`DisagreementFilter` — keeps states where ``learner_action != expert_action``
-  (MinDagger, Expert MinDagger; Algorithm 1 step 2).
+  (MinDagger, Expert MinDagger; Algorithm 1 step 2), optionally also those the learner gets
+  right with less than ``margin`` probability.
 * :class:`KeepAll` — keeps every state (DAgger).
 * :class:`EntropyFilter` — keeps states whose learner entropy exceeds a threshold (Deep Active
   DAgger: the states where π_t took over).
@@ -124,16 +125,42 @@ class DisagreementFilter(WriteFilter):
     """Keeps states where the learner's argmax differs from π_t's label (MinDagger).
 
     Uses ``"disagree"`` when present, else compares ``"learner_action"`` with
-    ``"expert_action"``. Args: see :class:`WriteFilter`.
+    ``"expert_action"``.
+
+    Args:
+        margin: also keep the states where the learner agrees with π_t but gives π_t's action
+            a probability below ``margin`` (``"probs"`` at ``"expert_action"``): the states it
+            gets right by a narrow margin, which a pure disagreement filter never stores and
+            the learner can forget. 0 (the default) is seed 000's rule, disagreements only.
+        max_nodes, strict: see :class:`WriteFilter`.
     """
 
     needs_keys = ("disagree", "learner_action")
 
+    def __init__(self, margin: float = 0.0, max_nodes: int = DEFAULT_MAX_NODES, *,
+                 strict: bool = False):
+        super().__init__(max_nodes, strict=strict)
+        if not 0.0 <= float(margin) <= 1.0:
+            raise ValueError(f"margin={margin!r}: give a probability in [0, 1] (0 keeps only "
+                             "the disagreements)")
+        self.margin = float(margin)
+
     def keep_mask(self, tensordict):
         disagree = tensordict.get("disagree", None)
-        if disagree is not None:
+        if disagree is None:
+            disagree = tensordict.get("learner_action") != tensordict.get("expert_action")
+        if self.margin <= 0.0:
             return disagree
-        return tensordict.get("learner_action") != tensordict.get("expert_action")
+        probs, label = tensordict.get("probs", None), tensordict.get("expert_action", None)
+        if probs is None or label is None:
+            raise KeyError("DisagreementFilter(margin>0) needs the learner's 'probs' and "
+                           "pi_t's 'expert_action' in each batch (collectors.MixturePolicy "
+                           "writes both); pass margin=0 to filter on 'disagree' alone.")
+        p_label = probs.gather(-1, label.reshape(*probs.shape[:-1], 1).long()).squeeze(-1)
+        return disagree.reshape(p_label.shape) | (p_label < self.margin)
+
+    def extra_repr(self) -> str:
+        return f"margin={self.margin}, " + super().extra_repr()
 
 
 class KeepAll(WriteFilter):

@@ -13,6 +13,10 @@ course; RL: ``labmaze-test-20``, two seeded spawns a layout) and writes beside t
 * ``comparison.json``: every seed's figures;
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
   seeds with its 95 % band.
+
+The same command with the same ``log.run_name`` carries on: a run that has its
+``final-eval.json`` is read back, one cut off before it is resumed, and a run made with other
+options is refused before anything trains (a comparison of many runs can outlive a session).
 """
 
 from __future__ import annotations
@@ -130,18 +134,60 @@ def compare(overrides: dict, family: str = "imitation", algos=None, seeds=(0,),
     first = next(iter(configs.values()))
     folder = Path(first.log.runs_dir) / (first.log.run_name
                                          or f"compare-{time.strftime('%Y%m%d-%H%M%S')}")
-    runs = {}
     for (name, seed), config in configs.items():
         config.log.runs_dir, config.log.run_name = str(folder), f"{name}-seed{seed}"
-        runs[(name, seed)] = _train_and_evaluate(config, fam, final_layouts)
+        _check_earlier(folder / config.log.run_name, config)  # before any training
+    runs = {}
+    for key, config in configs.items():
+        runs[key] = _train_and_evaluate(config, fam, final_layouts)
     return write_summary(folder, fam, variants, seeds, runs, level)
 
 
+def _check_earlier(path: Path, config) -> None:
+    """A run an earlier ``compare`` left in ``path`` must have been made with ``config`` (its
+    ``log`` options aside): otherwise the comparison would mix two set-ups."""
+    if not (path / "config.json").exists():
+        return
+    from pipeline.config import reopen_config
+    from pipeline.rundir import read_config
+
+    saved = _leaves(reopen_config(read_config(path), source=str(path / "config.json")))
+    differ = [f"{key}: {saved.get(key)!r} there, {value!r} now"
+              for key, value in _leaves(config).items()
+              if not key.startswith("log.") and saved.get(key) != value]
+    if differ:
+        raise ConfigError(f"{path} holds a run made with other options ({'; '.join(differ)}); "
+                          "give the comparison another log.run_name, or the options of the "
+                          "runs already in it")
+
+
+def _leaves(config) -> dict:
+    """``{"section.key": value}`` of a config (top-level options under their own name)."""
+    out = {}
+    for section, value in config.to_dict().items():
+        if isinstance(value, dict):
+            out.update({f"{section}.{k}": v for k, v in value.items()})
+        else:
+            out[section] = value
+    return out
+
+
 def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
+    """Train and evaluate one (variant, seed), reusing what an earlier ``compare`` with the
+    same folder left: a run with its final evaluation is read back, a cut-off one resumed."""
     from pipeline.families import train
     from pipeline.trained import evaluate_run
 
-    run = RunDir.create(config)
+    path = Path(config.log.runs_dir) / config.log.run_name
+    final = path / "final-eval.json"
+    if final.exists():
+        print(f"compare: {path.name} is done already (final-eval.json), reused", flush=True)
+        return {"path": str(path), "final": json.loads(final.read_text())}
+    if (path / "config.json").exists():
+        print(f"compare: resuming {path.name}", flush=True)
+        run = RunDir.resume(path)
+    else:
+        run = RunDir.create(config)
     train(run)
     options = {"world.test_suite": fam.final_suite, "eval.episodes": fam.final_episodes,
                "eval.layouts": final_layouts, "eval.video": False}

@@ -211,6 +211,10 @@ class Replay:
                          "overwritten)", algos=IMITATION + DQN, lo=1)
     min_size: int = _opt(64, "states stored before the learner starts", algos=IMITATION + DQN,
                          lo=1)
+    keep_margin: float = _opt(0.0, "MinDagger's write filter also keeps the states where the "
+                              "learner agrees with pi_t but gives pi_t's action a probability "
+                              "below this (0 = seed 000: disagreements only)",
+                              algos=("mindagger", "expert-mindagger"), lo=0, hi=1)
     updates_per_batch: int = _opt(4, "learner updates per collected worker batch", algos=DQN,
                                   lo=1)
     disk_check: str = _opt("refuse", "before a run starts: 'refuse' it when its dataset or "

@@ -156,6 +156,32 @@ def test_disagreement_filter_keeps_exactly_the_disagreeing_rows():
     assert torch.equal(DisagreementFilter().inv(batch)["expert_action"], torch.tensor([1, 3, 2]))
 
 
+def test_disagreement_filter_with_a_margin_also_keeps_narrow_agreements():
+    batch = known_batch()
+    # agreeing rows 0, 2, 4, 5, 7 give pi_t's label these probabilities:
+    p_label = {0: 0.95, 2: 0.55, 4: 0.70, 5: 0.40, 7: 0.99}
+    probs = torch.full((8, 4), 0.0)
+    for row, action in enumerate(batch["learner_action"].tolist()):
+        p = p_label.get(row, 0.6)
+        probs[row] = (1 - p) / 3
+        probs[row, action] = p
+    batch["probs"] = probs
+    keep = DisagreementFilter(margin=0.6)
+    out = keep.inv(batch)
+    assert torch.equal(out["pixels"], batch["pixels"][[1, 2, 3, 5, 6]])
+    assert keep.kept[:2].tolist() == [3, 2] and keep.states_seen == 8
+    plain = DisagreementFilter(margin=0.0).inv(batch)  # seed 000's rule: disagreements only
+    assert torch.equal(plain["pixels"], batch["pixels"][[1, 3, 6]])
+    assert DisagreementFilter(margin=1.0).inv(batch).batch_size == (8,)
+    with pytest.raises(KeyError, match="needs the learner's 'probs'"):
+        DisagreementFilter(margin=0.6).inv(batch.exclude("probs"))
+    with pytest.raises(ValueError, match="margin=1.5"):
+        DisagreementFilter(margin=1.5)
+    assert make_parts("alpha-decay", "disagreement", margin=0.3)[1].margin == 0.3
+    with pytest.raises(ValueError, match="'disagreement' filter only"):
+        make_parts("beta-decay", "all", margin=0.3)
+
+
 def test_keep_all_keeps_all_and_entropy_filter_keeps_rows_above_threshold():
     batch = known_batch()
     keep_all = KeepAll()

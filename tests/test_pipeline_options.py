@@ -122,6 +122,18 @@ def test_world_expert_chooses_who_labels_the_imitation_states():
         make_config("ppo", {"world.expert": "geodesic"})
 
 
+def test_replay_keep_margin_reaches_the_disagreement_filter_of_the_minimal_algorithms():
+    from pipeline import parts
+
+    assert parts.schedule_and_filter(make_config("mindagger"))[1].margin == 0.0  # seed 000
+    keep = parts.schedule_and_filter(make_config("expert-mindagger", {"keep_margin": "0.7"}))[1]
+    assert keep.margin == 0.7
+    with pytest.raises(ConfigError, match="applies to"):
+        make_config("dagger", {"replay.keep_margin": "0.7"})  # DAgger keeps every state
+    with pytest.raises(ConfigError, match="keep_margin"):
+        make_config("mindagger", {"replay.keep_margin": "1.5"})
+
+
 def test_eval_epsilon_reaches_only_the_imitation_evaluation_policy():
     from pipeline import parts
 

@@ -279,6 +279,37 @@ def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(
     assert (folder / "comparison.png").stat().st_size > 1000
 
 
+def test_compare_again_reuses_finished_runs_resumes_cut_off_ones_and_refuses_others(tmp_path,
+                                                                                   capsys):
+    from pipeline.compare import compare, compare_options
+    from pipeline.errors import ConfigError
+
+    def overrides(**extra):
+        return {**COMMON, **FAMILY["imitation"], "runs_dir": str(tmp_path), "run_name": "cmp",
+                "learner_updates": "5", "eval.video": "false", "deterministic": "true",
+                "algos": "dagger", "final_layouts": "1", **extra}
+
+    def again(**extra):
+        o = overrides(**extra)
+        return compare(o, **compare_options(o))
+
+    folder = again()
+    run = folder / "dagger-seed0"
+    policy_time = (run / "policy.pt").stat().st_mtime_ns
+    capsys.readouterr()
+    again()  # the same command: nothing is trained again
+    assert "dagger-seed0 is done already" in capsys.readouterr().out
+    assert (run / "policy.pt").stat().st_mtime_ns == policy_time
+    (run / "final-eval.json").unlink()  # cut off before its final evaluation
+    again()
+    assert "resuming dagger-seed0" in capsys.readouterr().out
+    assert json.loads((run / "final-eval.json").read_text())["episodes"] == 1
+    with pytest.raises(ConfigError, match=r"dagger-seed0 holds a run made with other options "
+                                          r"\(optim.batch_size: 16 there, 8 now\)"):
+        again(batch_size="8")
+    assert (run / "final-eval.json").exists()  # nothing lost
+
+
 def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(tmp_path):
     import json
 
