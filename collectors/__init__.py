@@ -28,7 +28,7 @@ WRITE_FILTERS = {"disagreement": DisagreementFilter, "all": KeepAll, "entropy": 
 
 
 def make_parts(schedule: str, write_filter: str, *, margin: float = 0.0,
-               **schedule_kwargs) -> tuple[Schedule, WriteFilter]:
+               agreeing: float = 0.0, seed: int = 0, **schedule_kwargs) -> tuple[Schedule, WriteFilter]:
     """A schedule and a write filter by part name, sized for the same node slots.
 
     ``schedule`` is one of :data:`collectors.schedules.SCHEDULES` (``"alpha-decay"``: MinDagger's
@@ -36,7 +36,8 @@ def make_parts(schedule: str, write_filter: str, *, margin: float = 0.0,
     ``"entropy-gate"``: Deep Active DAgger, ``"learner"``: the learner alone);
     ``write_filter`` one of :data:`WRITE_FILTERS`. ``schedule_kwargs`` go to the schedule;
     the entropy filter uses the schedule's ``threshold`` (or ``threshold=``, default 0.9);
-    ``margin`` goes to the disagreement filter (:class:`DisagreementFilter`).
+    ``margin``, ``agreeing`` and ``seed`` go to the disagreement filter
+    (:class:`DisagreementFilter`).
     """
     schedule_part = make_schedule(schedule, **schedule_kwargs)
     try:
@@ -48,9 +49,10 @@ def make_parts(schedule: str, write_filter: str, *, margin: float = 0.0,
         threshold = getattr(schedule_part, "threshold", schedule_kwargs.get("threshold", 0.9))
         return schedule_part, EntropyFilter(threshold, max_nodes=schedule_part.max_nodes)
     if cls is DisagreementFilter:
-        return schedule_part, cls(margin, max_nodes=schedule_part.max_nodes)
-    if margin:
-        raise ValueError(f"margin={margin} applies to the 'disagreement' filter only, not to "
+        return schedule_part, cls(margin, max_nodes=schedule_part.max_nodes,
+                                  agreeing=agreeing, seed=seed)
+    if margin or agreeing:
+        raise ValueError(f"margin={margin}, agreeing={agreeing} apply to the 'disagreement' filter only, not to "
                          f"{write_filter!r}")
     return schedule_part, cls(max_nodes=schedule_part.max_nodes)
 

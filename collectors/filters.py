@@ -132,23 +132,43 @@ class DisagreementFilter(WriteFilter):
             a probability below ``margin`` (``"probs"`` at ``"expert_action"``): the states it
             gets right by a narrow margin, which a pure disagreement filter never stores and
             the learner can forget. 0 (the default) is seed 000's rule, disagreements only.
+        agreeing: the share of the other agreeing states kept at random, so that the dataset
+            also holds states the learner gets right (0, the default: none). The draws come
+            from a generator seeded by ``seed`` and the batch's first node id, made in the
+            process that filters: the same seed gives the same draws.
         max_nodes, strict: see :class:`WriteFilter`.
     """
 
     needs_keys = ("disagree", "learner_action")
 
     def __init__(self, margin: float = 0.0, max_nodes: int = DEFAULT_MAX_NODES, *,
-                 strict: bool = False):
+                 strict: bool = False, agreeing: float = 0.0, seed: int = 0):
         super().__init__(max_nodes, strict=strict)
-        if not 0.0 <= float(margin) <= 1.0:
-            raise ValueError(f"margin={margin!r}: give a probability in [0, 1] (0 keeps only "
-                             "the disagreements)")
-        self.margin = float(margin)
+        for name, value in (("margin", margin), ("agreeing", agreeing)):
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{name}={value!r}: give a probability in [0, 1] (0 keeps "
+                                 "only the disagreements)")
+        self.margin, self.agreeing, self.seed = float(margin), float(agreeing), int(seed)
+        self._generator = None
+
+    def __getstate__(self):
+        state = dict(super().__getstate__())
+        state["_generator"] = None  # each process draws from its own (see ``agreeing``)
+        return state
+
+    def _draws(self, tensordict) -> torch.Tensor:
+        if self._generator is None:
+            node = tensordict.get("node_id", None)
+            first = 0 if node is None else int(node.reshape(-1)[0].clamp_min(0))
+            self._generator = torch.Generator().manual_seed(self.seed * 1_000_003 + first)
+        return torch.rand(tensordict.shape[0], generator=self._generator)
 
     def keep_mask(self, tensordict):
         disagree = tensordict.get("disagree", None)
         if disagree is None:
             disagree = tensordict.get("learner_action") != tensordict.get("expert_action")
+        if self.agreeing > 0.0:
+            disagree = disagree | (self._draws(tensordict) < self.agreeing).reshape(disagree.shape)
         if self.margin <= 0.0:
             return disagree
         probs, label = tensordict.get("probs", None), tensordict.get("expert_action", None)
@@ -160,7 +180,8 @@ class DisagreementFilter(WriteFilter):
         return disagree.reshape(p_label.shape) | (p_label < self.margin)
 
     def extra_repr(self) -> str:
-        return f"margin={self.margin}, " + super().extra_repr()
+        return (f"margin={self.margin}, agreeing={self.agreeing}, "
+                + super().extra_repr())
 
 
 class KeepAll(WriteFilter):

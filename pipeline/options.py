@@ -215,6 +215,10 @@ class Replay:
                               "learner agrees with pi_t but gives pi_t's action a probability "
                               "below this (0 = seed 000: disagreements only)",
                               algos=("mindagger", "expert-mindagger"), lo=0, hi=1)
+    keep_agreeing: float = _opt(0.0, "MinDagger's write filter also keeps this share of the "
+                                "states where learner and pi_t agree, drawn at random with the "
+                                "run's seed (0 = seed 000: disagreements only)",
+                                algos=("mindagger", "expert-mindagger"), lo=0, hi=1)
     updates_per_batch: int = _opt(4, "learner updates per collected worker batch", algos=DQN,
                                   lo=1)
     disk_check: str = _opt("refuse", "before a run starts: 'refuse' it when its dataset or "

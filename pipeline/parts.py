@@ -245,8 +245,10 @@ def schedule_and_filter(cfg):
     kwargs = {"alpha-decay": {"decay": s.alpha_decay, "pass_runs": s.alpha_pass_runs or None},
               "beta-decay": {"beta0": s.beta0, "gamma": s.beta_decay},
               "entropy-gate": {"threshold": s.entropy_threshold}}.get(row.schedule, {})
-    margin = cfg.replay.keep_margin if row.write_filter == "disagreement" else 0.0
-    return make_parts(row.schedule, row.write_filter, margin=margin, **kwargs)
+    if row.write_filter == "disagreement":
+        kwargs.update(margin=cfg.replay.keep_margin, agreeing=cfg.replay.keep_agreeing,
+                      seed=cfg.seed)
+    return make_parts(row.schedule, row.write_filter, **kwargs)
 
 
 class PolicyFactory:

@@ -182,6 +182,27 @@ def test_disagreement_filter_with_a_margin_also_keeps_narrow_agreements():
         make_parts("beta-decay", "all", margin=0.3)
 
 
+def test_disagreement_filter_keeps_a_seeded_share_of_the_agreeing_states():
+    import pickle
+
+    batch = known_batch().expand(500, 8).reshape(-1).clone()  # 1,500 disagree, 2,500 agree
+    batch["row"] = torch.arange(4000)
+    keep = DisagreementFilter(agreeing=0.2, seed=4)
+    out = keep.inv(batch)
+    agreeing_kept = int((out["learner_action"] == out["expert_action"]).sum())
+    assert int(out["disagree"].sum()) == 1500  # every disagreement stays
+    assert 400 < agreeing_kept < 600  # 20 % of 2,500, binomial spread under 5 sigma
+    again = DisagreementFilter(agreeing=0.2, seed=4).inv(batch)
+    assert torch.equal(again["row"], out["row"])  # the same seed draws the same states
+    other = DisagreementFilter(agreeing=0.2, seed=5).inv(batch)
+    assert set(other["row"].tolist()) != set(out["row"].tolist())
+    copy = pickle.loads(pickle.dumps(keep))  # what a collector worker receives
+    assert copy.agreeing == 0.2 and copy._generator is None
+    assert DisagreementFilter(agreeing=1.0).inv(batch).shape[0] == 4000
+    with pytest.raises(ValueError, match="agreeing=-0.1"):
+        DisagreementFilter(agreeing=-0.1)
+
+
 def test_keep_all_keeps_all_and_entropy_filter_keeps_rows_above_threshold():
     batch = known_batch()
     keep_all = KeepAll()

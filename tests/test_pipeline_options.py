@@ -122,14 +122,19 @@ def test_world_expert_chooses_who_labels_the_imitation_states():
         make_config("ppo", {"world.expert": "geodesic"})
 
 
-def test_replay_keep_margin_reaches_the_disagreement_filter_of_the_minimal_algorithms():
+def test_replay_keep_options_reach_the_disagreement_filter_of_the_minimal_algorithms():
     from pipeline import parts
 
     assert parts.schedule_and_filter(make_config("mindagger"))[1].margin == 0.0  # seed 000
     keep = parts.schedule_and_filter(make_config("expert-mindagger", {"keep_margin": "0.7"}))[1]
     assert keep.margin == 0.7
+    keep = parts.schedule_and_filter(make_config("mindagger", {"keep_agreeing": "0.1",
+                                                                "seed": "3"}))[1]
+    assert keep.agreeing == 0.1 and keep.seed == 3 and keep.margin == 0.0
     with pytest.raises(ConfigError, match="applies to"):
         make_config("dagger", {"replay.keep_margin": "0.7"})  # DAgger keeps every state
+    with pytest.raises(ConfigError, match="applies to"):
+        make_config("bc", {"replay.keep_agreeing": "0.1"})
     with pytest.raises(ConfigError, match="keep_margin"):
         make_config("mindagger", {"replay.keep_margin": "1.5"})
 
