@@ -4,8 +4,9 @@ Importing this package does two things only: it chooses the off-screen GL backen
 :mod:`envs.gl`) before dm_control's rendering module is imported, and registers the Gymnasium
 ids ``mindagger/Course-v0``, ``mindagger/LabMaze-v0`` and ``mindagger/BuzzWire-v0`` (seed 002's
 buzz wire, :mod:`envs.buzzwire`; ``gymnasium.make`` also accepts ``"envs:mindagger/Course-v0"``,
-which imports this package first). ``make_env(family="buzzwire", ...)`` builds the buzz wire's
-TorchRL env.
+which imports this package first) and ``mindagger/TargetNav-v0`` (seed 001's target-driven
+scenes, :mod:`envs.targets`). ``make_env(family="buzzwire", ...)`` builds the buzz wire's
+TorchRL env, ``make_env(family="target", ...)`` the targets'.
 """
 
 from envs import gl as _gl

@@ -19,7 +19,10 @@ from envs.suites import load_suite
 from envs.textures import MODES as TEXTURE_MODES
 from envs.world import CELL, Capacity, Motion
 
-FAMILIES = {"course": "course-train", "labmaze": "labmaze-static"}
+FAMILIES = {"course": "course-train", "labmaze": "labmaze-static", "target": "target-train"}
+#: Episode length (simulated seconds) per family when ``time_limit`` is None: seed 000's 30 s,
+#: seed 001's 500 steps for the targets.
+TIME_LIMITS = {"course": 30.0, "labmaze": 30.0, "target": 50.0}
 
 
 @dataclass
@@ -27,7 +30,8 @@ class NavConfig:
     """Options of a navigation world (all keyword arguments of the env constructors)."""
 
     family: str = "course"
-    """'course' (seed 000's rooms in a row) or 'labmaze' (DMLab-like rooms and corridors)."""
+    """'course' (seed 000's rooms in a row), 'labmaze' (DMLab-like rooms and corridors) or
+    'target' (seed 001: labmaze scenes with target objects, :mod:`envs.targets`)."""
     suite: str | None = None
     """Suite name ('course-train', 'course-test', 'labmaze-static') or a suite file path;
     None takes the family's default ('course-train' / 'labmaze-static')."""
@@ -54,8 +58,9 @@ class NavConfig:
     clear of walls and hazards (1 = cell centre by cell centre)."""
     speed_action: bool = False
     """Accept a speed in [0, 1] with each action (seed 000 drives at the softmax probability)."""
-    time_limit: float = 30.0
-    """Episode length in simulated seconds (seed 000: 30 s); then the episode is truncated."""
+    time_limit: float | None = None
+    """Episode length in simulated seconds, then the episode is truncated; None: the family's
+    (:data:`TIME_LIMITS`: seed 000's 30 s, 50 s = seed 001's 500 steps for 'target')."""
     random_spawn: bool | None = None
     """Spawn on a random safe cell with a random heading; None: False for courses (the spawn
     cell, facing along the demonstration), True for labmaze (like DMLab's nav_maze_static)."""
@@ -70,6 +75,9 @@ class NavConfig:
     collision_ends_episode: bool = False
     """End the episode (terminated, no success) when the agent touches a wall: seed 001's
     collision-avoiding training; False is collision-indifferent."""
+    target_radius: float = 0.8
+    """'target' family: success when the agent comes this close to the object (metres; the
+    approach cell's centre is 0.45 m from it)."""
     fovy: float = 70.0
     """Vertical field of view of the egocentric camera, degrees."""
     motion: Motion = field(default_factory=Motion)
@@ -84,6 +92,8 @@ class NavConfig:
         h, w = self.image_size = tuple(int(v) for v in self.image_size)
         if h < 8 or w < 8:
             raise ValueError(f"image_size={self.image_size} is too small; use at least (8, 8)")
+        if self.time_limit is None:
+            self.time_limit = TIME_LIMITS[self.family]
         if self.time_limit <= 0:
             raise ValueError(f"time_limit={self.time_limit} must be positive (seconds)")
 
@@ -101,6 +111,14 @@ class NavConfig:
         return cls(**kwargs)
 
     def load_layouts(self) -> list[Layout]:
+        if self.family == "target":
+            from envs.targets import load_target_suite, pair_layouts
+
+            if self.layouts:
+                raise ValueError("family='target' takes a target suite (suite='target-train', "
+                                 "'target-heldout-targets', 'target-heldout-scenes' or a file), "
+                                 "not layouts")
+            return pair_layouts(load_target_suite(self.suite or FAMILIES["target"]))
         if self.layouts:
             return [lay if isinstance(lay, Layout) else parse_layout(lay, name=f"layout-{i}")
                     for i, lay in enumerate(self.layouts)]
@@ -118,7 +136,7 @@ class NavTask:
                              f"{len(self.layouts)} layouts (0..{len(self.layouts) - 1})")
         self._fields: dict[int, Fields] = {}  # per layout, computed on first use
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
-                         config.motion, config.fovy)
+                         config.motion, config.fovy, targets=config.family == "target")
         self.random_spawn = (config.family == "labmaze" if config.random_spawn is None
                              else config.random_spawn)
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
@@ -143,6 +161,7 @@ class NavTask:
         maze = self.maze
         maze.load(layout, int(rng.integers(len(maze.wall_textures))),
                   int(rng.integers(len(maze.floor_textures))))
+        self._loaded()
         self._experts = [CellPolicy(layout, kind, CELL, self.fields(self.layout_id),
                                     lookahead=cfg.expert_lookahead)
                          for kind in ("demo", "geodesic")]
@@ -151,6 +170,9 @@ class NavTask:
         obs = self._observe()
         self._last_distance = float(obs["geodesic_distance"][0])
         return obs
+
+    def _loaded(self) -> None:
+        """Called once a layout is loaded, before the spawn (the target task's hook)."""
 
     @property
     def layout(self) -> Layout:
@@ -181,7 +203,7 @@ class NavTask:
         rows, cols = self.layout.shape
         cell = cell_of(obs["position"], rows, cols, CELL)
         glyph = self.layout.rows[cell[0]][cell[1]]
-        success, death = glyph == GOAL, glyph in HAZARDS
+        success, death = self._succeeded(obs["position"], glyph), glyph in HAZARDS
         collision = self.maze.touching_wall()
         reward = cfg.goal_reward * success + cfg.death_reward * death
         for i in [i for i in self.apples_left if self.maze.apple_cells[i] == cell]:
@@ -197,14 +219,23 @@ class NavTask:
                 "layout_name": self.layout.name, "steps": self.steps}
         return obs, float(reward), bool(terminated), bool(truncated), info
 
+    def _succeeded(self, position, glyph: str) -> bool:
+        return glyph == GOAL
+
     # -- observations -----------------------------------------------------------------------
-    def _observe(self) -> dict:
+    def _view(self):
+        """(rgb, depth or None) of the egocentric camera, cropped as configured."""
         cfg = self.config
         rgb, depth = self.maze.render(cfg.depth)
         if cfg.crop_bottom:
             half = rgb.shape[0] // 2
             rgb = rgb[half:]
             depth = depth[half:] if depth is not None else None
+        return rgb, depth
+
+    def _observe(self) -> dict:
+        cfg = self.config
+        rgb, depth = self._view()
         position, heading, velocity = self.maze.pose()
         obs = {"pixels": rgb}
         if depth is not None:

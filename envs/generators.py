@@ -6,7 +6,8 @@
 * :func:`labmaze_layout` -- DeepMind-Lab-like rooms and corridors from the ``labmaze`` package,
   with one goal and optional apples.
 
-``python -m envs.generators`` rewrites ``envs/suites/*.txt`` from the fixed seeds below; the
+``python -m envs.generators`` rewrites ``envs/suites/*.txt`` from the fixed seeds below
+(``python -m envs.generators targets``: only seed 001's target suites, :mod:`envs.targets`); the
 suite files are the source of truth (tests load them, never regenerate them).
 """
 
@@ -118,11 +119,26 @@ def freeze(names=tuple(SUITE_SEEDS)) -> None:
         print(f"wrote {suite}: {len(layouts)} layouts")
 
 
+def freeze_targets() -> None:
+    """Write seed 001's target suites (:func:`envs.targets.freeze_target_suites`)."""
+    from envs.targets import format_target_suite, freeze_target_suites
+
+    for suite, scenes in freeze_target_suites().items():
+        header = (f"suite {suite}: {len(scenes)} scenes, frozen by `python -m envs.generators "
+                  "targets`.\nFormat: see envs/targets.py; glyphs: see envs/layout.py.")
+        (SUITE_DIR / f"{suite}.txt").write_text(format_target_suite(scenes, header))
+        print(f"wrote {suite}: {len(scenes)} scenes")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("suites", nargs="*", default=list(SUITE_SEEDS),
-                        help="suites to rewrite (default: all)")
-    freeze(parser.parse_args(argv).suites)
+    parser.add_argument("suites", nargs="*", default=[*SUITE_SEEDS, "targets"],
+                        help="suites to rewrite (default: all; 'targets': the three target "
+                             "suites)")
+    names = parser.parse_args(argv).suites
+    freeze([name for name in names if name != "targets"])
+    if "targets" in names:
+        freeze_targets()
 
 
 if __name__ == "__main__":

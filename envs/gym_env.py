@@ -10,6 +10,9 @@ in ``info`` after every ``reset`` and ``step``, so a library that trains on the 
 them in the observation too. Action: ``Discrete(4)`` (forward, reverse, turn left, turn right)
 or, with ``speed_action=True``, ``Dict(action=Discrete(4), speed=Box(0, 1, (1,)))``. ``info``
 also carries ``layout_name`` and, after a step, ``success``, ``death``, ``collision``, ``steps``.
+``mindagger/TargetNav-v0`` (seed 001, :mod:`envs.targets`) adds ``target`` uint8 (H, W, 3), the
+view at the target, and ``scene_id`` to the observation, and ``target_kind`` to the privileged
+fields.
 """
 
 from __future__ import annotations
@@ -19,11 +22,13 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.actions import NUM_ACTIONS
-from envs.core import NavConfig, NavTask
+from envs.core import NavConfig
+from envs.targets import make_task
+from envs.world import TARGET_KINDS
 
 #: Observation keys that only the teacher, the evaluator or the reward may use.
 PRIVILEGED = ("position", "heading", "geodesic_distance", "expert_action", "geodesic_action",
-              "layout_id")
+              "layout_id", "target_kind")
 
 
 class NavEnv(gymnasium.Env):
@@ -45,7 +50,7 @@ class NavEnv(gymnasium.Env):
             raise TypeError(f"privileged_obs={privileged_obs!r} must be True or False")
         self.render_mode, self.privileged_obs = render_mode, bool(privileged_obs)
         self.config = NavConfig.from_kwargs(**options)
-        self.task = NavTask(self.config)
+        self.task = make_task(self.config)
         self.observation_space = self._observation_space()
         moves = spaces.Discrete(NUM_ACTIONS)
         self.action_space = (spaces.Dict({"action": moves, "speed": spaces.Box(0.0, 1.0, (1,),
@@ -59,6 +64,9 @@ class NavEnv(gymnasium.Env):
         obs = {"pixels": spaces.Box(0, 255, shapes["pixels"], np.uint8)}
         if "depth" in shapes:
             obs["depth"] = box(0.0, inf, shapes["depth"])
+        if "target" in shapes:  # family 'target': the goal image and the scene (seed 001)
+            obs["target"] = spaces.Box(0, 255, shapes["target"], np.uint8)
+            obs["scene_id"] = spaces.Discrete(len(self.task.scenes))
         obs["velocity"] = box(-inf, inf, (3,))
         if self.privileged_obs:
             obs.update(position=box(-inf, inf, (2,)), heading=box(-np.pi, np.pi, (1,)),
@@ -66,12 +74,14 @@ class NavEnv(gymnasium.Env):
                        expert_action=spaces.Discrete(NUM_ACTIONS),
                        geodesic_action=spaces.Discrete(NUM_ACTIONS),
                        layout_id=spaces.Discrete(len(self.task.layouts)))
+            if "target" in shapes:
+                obs["target_kind"] = spaces.Discrete(len(TARGET_KINDS))
         return spaces.Dict(obs)
 
     def _split(self, full: dict, info: dict) -> tuple[dict, dict]:
         """(observation, info): the privileged fields go to ``info`` (and stay in the
         observation with ``privileged_obs=True``)."""
-        info.update({key: full[key] for key in PRIVILEGED})
+        info.update({key: full[key] for key in PRIVILEGED if key in full})
         if self.privileged_obs:
             return full, info
         return {key: value for key, value in full.items() if key not in PRIVILEGED}, info

@@ -12,8 +12,8 @@ from envs.actions import COMMANDS
 from envs.experts import cell_centre, cell_of
 from envs.layout import APPLE, WALL, Layout
 from envs.render import Camera, TopDown
-from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TILE_KINDS,
-                        TOP_DOWN_MAX, WALL_HEIGHT, Capacity, Motion, build_physics)
+from envs.world import (AGENT_GROUP, CELL, FLOOR_DYNAMICS, HIDDEN_GROUP, TARGET_KINDS,
+                        TILE_KINDS, TOP_DOWN_MAX, WALL_HEIGHT, Capacity, Motion, build_physics)
 
 _RGB_ROLE = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
 _HIDDEN_Z = -5.0
@@ -30,15 +30,25 @@ class Maze:
         image_size: (height, width) of the egocentric camera.
         motion: agent dynamics.
         fovy: vertical field of view of the egocentric camera, degrees.
+        targets: hold seed 001's target objects (:meth:`place_targets`) instead of showing
+            the goal block.
     """
 
     def __init__(self, capacity: Capacity, texture_mode: str = "static",
-                 image_size=(120, 160), motion: Motion = Motion(), fovy: float = 70.0):
+                 image_size=(120, 160), motion: Motion = Motion(), fovy: float = 70.0,
+                 targets: bool = False):
         self.wall_textures, self.floor_textures = textures.for_mode(texture_mode)
         self.capacity, self.motion = capacity, motion
         self.physics = build_physics(capacity, self.wall_textures, self.floor_textures,
-                                     image_size, motion, fovy)
+                                     image_size, motion, fovy, targets)
         self._index()
+        self._targets = None
+        if targets:
+            model = self.physics.model
+            self._targets, self._target_bodies = (
+                np.array([model.name2id(f"target_{k}", kind) for k in range(len(TARGET_KINDS))],
+                         dtype=np.int64) for kind in ("geom", "body"))
+            model.geom_group[self._goal] = HIDDEN_GROUP  # the target is shown, not the goal
         self.ego = Camera(self.physics, "ego", *image_size, hidden_groups=(HIDDEN_GROUP, AGENT_GROUP))
         self._top = TopDown(self.physics, TOP_DOWN_MAX, hidden_groups=(HIDDEN_GROUP,))
         self._substeps = max(1, round(motion.control_dt / motion.physics_dt))
@@ -101,6 +111,29 @@ class Maze:
         self._dynamics_grid = np.vectorize(lambda g: kinds.get(TILE_KINDS.get(g, "floor"), 0))(grid)
         self._dynamics_table = np.array(list(FLOOR_DYNAMICS.values()))
         self._current_dynamics = -1
+
+    def place_targets(self, placements) -> None:
+        """Show the target objects ``placements`` names — ``(kind, (x, y, z), yaw)``, kinds
+        indexing :data:`envs.world.TARGET_KINDS`, yaw the direction the object faces — and
+        hide the others. A cylinder lies with its axis along that direction (a disc on the
+        wall); the other shapes stand upright."""
+        if self._targets is None:
+            raise ValueError("this maze holds no target objects; build it with targets=True")
+        model, data = self.physics.model, self.physics.data
+        poses = np.zeros((len(self._targets), 7))
+        poses[:, 2], poses[:, 3] = _HIDDEN_Z, 1.0
+        model.geom_group[self._targets] = HIDDEN_GROUP
+        for kind, position, yaw in placements:
+            quat = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+            if model.geom_type[self._targets[kind]] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                tilt = np.array([math.cos(math.pi / 4), 0.0, math.sin(math.pi / 4), 0.0])
+                mujoco.mju_mulQuat(quat, quat.copy(), tilt)
+            poses[kind] = (*position, *quat)
+            model.geom_group[self._targets[kind]] = 0
+        bodies = self._target_bodies
+        model.body_pos[bodies], model.body_quat[bodies] = poses[:, :3], poses[:, 3:]
+        mocap = model.body_mocapid[bodies]  # mj_resetData copies body_pos into mocap_pos
+        data.mocap_pos[mocap], data.mocap_quat[mocap] = poses[:, :3], poses[:, 3:]
 
     def eat_apple(self, index: int) -> None:
         """Hide apple ``index`` (in :attr:`apple_cells` order)."""

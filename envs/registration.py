@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import gymnasium
 
-ENV_IDS = ("mindagger/Course-v0", "mindagger/LabMaze-v0", "mindagger/BuzzWire-v0")
+ENV_IDS = ("mindagger/Course-v0", "mindagger/LabMaze-v0", "mindagger/BuzzWire-v0",
+           "mindagger/TargetNav-v0")
 
 
 def register_envs() -> None:
-    """Register `mindagger/Course-v0`, `mindagger/LabMaze-v0` and `mindagger/BuzzWire-v0`
-    (idempotent)."""
+    """Register `mindagger/Course-v0`, `mindagger/LabMaze-v0`, `mindagger/BuzzWire-v0` and
+    `mindagger/TargetNav-v0` (idempotent)."""
     registry = gymnasium.envs.registration.registry
     if "mindagger/Course-v0" not in registry:
         gymnasium.register("mindagger/Course-v0", entry_point="envs.gym_env:NavEnv",
@@ -20,3 +21,6 @@ def register_envs() -> None:
     if "mindagger/BuzzWire-v0" not in registry:
         gymnasium.register("mindagger/BuzzWire-v0",
                            entry_point="envs.buzzwire.interfaces:BuzzWireEnv")
+    if "mindagger/TargetNav-v0" not in registry:
+        gymnasium.register("mindagger/TargetNav-v0", entry_point="envs.gym_env:NavEnv",
+                           kwargs={"family": "target"})

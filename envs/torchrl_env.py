@@ -4,7 +4,8 @@ Keys (root): ``pixels`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres (``dept
 ``position`` float32 (2,); ``heading`` float32 (1,); ``velocity`` float32 (3,) body frame
 (forward, lateral, yaw rate); ``geodesic_distance`` float32 (1,); ``expert_action`` int64 ()
 (pi_t's label); ``geodesic_action`` int64 (); ``layout_id`` int64 (); ``success``, ``death``,
-``collision`` bool (1,). Action: ``action`` int64 () in {0 forward, 1 reverse, 2 turn left,
+``collision`` bool (1,); ``family="target"`` (seed 001, :mod:`envs.targets`) adds ``target``
+uint8 (H, W, 3), ``scene_id`` and ``target_kind`` int64 (). Action: ``action`` int64 () in {0 forward, 1 reverse, 2 turn left,
 3 turn right}; with ``speed_action=True`` also ``speed`` float32 (1,) in [0, 1].
 ``reward`` float32 (1,); ``done``/``terminated``/``truncated`` bool (1,).
 
@@ -27,7 +28,9 @@ from torchrl.envs import EnvBase
 from envs.task_env import TaskEnv
 
 from envs.actions import NUM_ACTIONS
-from envs.core import NavConfig, NavTask
+from envs.core import NavConfig
+from envs.targets import make_task
+from envs.world import TARGET_KINDS
 
 _FLAGS = ("success", "death", "collision")
 
@@ -46,7 +49,7 @@ class NavTorchEnv(TaskEnv):
     def __init__(self, seed: int | None = None, device="cpu", **options):
         super().__init__(device=device, batch_size=torch.Size([]))
         self.config = NavConfig.from_kwargs(**options)
-        self.task = NavTask(self.config, seed=seed)
+        self.task = make_task(self.config, seed=seed)
         self._make_specs()
 
     def _make_specs(self) -> None:
@@ -64,6 +67,10 @@ class NavTorchEnv(TaskEnv):
             **{name: flag() for name in _FLAGS})
         if "depth" in shapes:
             obs["depth"] = Unbounded(shapes["depth"], dtype=torch.float32)
+        if "target" in shapes:  # family 'target' (seed 001)
+            obs["target"] = Bounded(0, 255, shapes["target"], dtype=torch.uint8)
+            obs["scene_id"] = Categorical(len(self.task.scenes), shape=(), dtype=torch.int64)
+            obs["target_kind"] = Categorical(len(TARGET_KINDS), shape=(), dtype=torch.int64)
         self.observation_spec = obs
         actions = Composite(action=Categorical(NUM_ACTIONS, shape=(), dtype=torch.int64))
         if self.config.speed_action:

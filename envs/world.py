@@ -130,6 +130,31 @@ def add_arena(root: mjcf.RootElement, capacity: Capacity, wall_textures, floor_t
               xyaxes=(1, 0, 0, 0, 1, 0), fovy=45)
 
 
+#: Seed 001's target objects: visually distinct in colour and shape, one geom each, mounted
+#: on a wall face at eye height (``envs.targets`` places them). (name, geom type, size, rgba)
+TARGET_KINDS = (
+    ("red-sphere", "sphere", (0.22,), (0.9, 0.1, 0.1, 1)),
+    ("blue-box", "box", (0.06, 0.22, 0.22), (0.1, 0.25, 0.95, 1)),
+    ("green-cylinder", "cylinder", (0.2, 0.06), (0.1, 0.8, 0.2, 1)),
+    ("yellow-capsule", "capsule", (0.1, 0.16), (0.95, 0.85, 0.1, 1)),
+    ("magenta-ellipsoid", "ellipsoid", (0.08, 0.28, 0.14), (0.85, 0.1, 0.8, 1)),
+    ("cyan-box", "box", (0.06, 0.12, 0.3), (0.1, 0.85, 0.9, 1)),
+    ("orange-sphere", "sphere", (0.14,), (1.0, 0.5, 0.05, 1)),
+    ("white-cylinder", "cylinder", (0.12, 0.06), (0.95, 0.95, 0.95, 1)),
+)
+
+
+def add_targets(root: mjcf.RootElement) -> None:
+    """One hidden, non-colliding geom per :data:`TARGET_KINDS` entry (``target_<k>``), each
+    in a mocap body of the same name: MuJoCo keeps the orientation of world-body geoms fixed
+    after compiling, so a geom turned to face the room must ride a body."""
+    for k, (_, kind, size, rgba) in enumerate(TARGET_KINDS):
+        root.asset.add("material", name=f"target_{k}", rgba=rgba, emission=0.3, specular=0)
+        body = root.worldbody.add("body", name=f"target_{k}", mocap=True, pos=(0, 0, -5))
+        body.add("geom", name=f"target_{k}", type=kind, size=size, material=f"target_{k}",
+                 contype=0, conaffinity=0, group=HIDDEN_GROUP)
+
+
 def add_agent(root: mjcf.RootElement, motion: Motion, fovy: float) -> None:
     """The walker: slide x/y + yaw joints, velocity actuators, egocentric camera."""
     body = root.worldbody.add("body", name="agent", pos=(0, 0, AGENT_Z))
@@ -150,12 +175,16 @@ def add_agent(root: mjcf.RootElement, motion: Motion, fovy: float) -> None:
 
 
 def build_physics(capacity: Capacity, wall_textures, floor_textures, image_size,
-                  motion: Motion = Motion(), fovy: float = 70.0) -> dm_mujoco.Physics:
-    """Compile the MJCF model into a dm_control ``Physics``."""
+                  motion: Motion = Motion(), fovy: float = 70.0,
+                  targets: bool = False) -> dm_mujoco.Physics:
+    """Compile the MJCF model into a dm_control ``Physics`` (``targets``: with the target
+    objects of :data:`TARGET_KINDS`)."""
     root = mjcf.RootElement(model="mindagger_maze")
     root.option.timestep = motion.physics_dt
     root.option.integrator = "implicitfast"
     root.compiler.angle = "radian"
     add_arena(root, capacity, wall_textures, floor_textures, image_size)
     add_agent(root, motion, fovy)
+    if targets:
+        add_targets(root)
     return mjcf.Physics.from_mjcf_model(root)

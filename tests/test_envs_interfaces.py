@@ -33,7 +33,7 @@ def test_gymnasium_speed_action_space():
     env.step({"action": 0, "speed": np.array([0.5], np.float32)})
 
 
-@pytest.mark.parametrize("family", ["course", "labmaze"])
+@pytest.mark.parametrize("family", ["course", "labmaze", "target"])
 def test_torchrl_check_env_specs(family):
     env = envs.make_env(family=family, seed=0, **SMALL)
     check_env_specs(env)
