@@ -28,7 +28,9 @@ from envs.world import TARGET_KINDS
 
 #: Observation keys that only the teacher, the evaluator or the reward may use.
 PRIVILEGED = ("position", "heading", "geodesic_distance", "expert_action", "geodesic_action",
-              "layout_id", "target_kind")
+              "layout_id")
+#: ``mindagger/TargetNav-v0`` also hides which object the target is.
+TARGET_PRIVILEGED = PRIVILEGED + ("target_kind",)
 
 
 class NavEnv(gymnasium.Env):
@@ -51,6 +53,7 @@ class NavEnv(gymnasium.Env):
         self.render_mode, self.privileged_obs = render_mode, bool(privileged_obs)
         self.config = NavConfig.from_kwargs(**options)
         self.task = make_task(self.config)
+        self.privileged = TARGET_PRIVILEGED if self.config.family == "target" else PRIVILEGED
         self.observation_space = self._observation_space()
         moves = spaces.Discrete(NUM_ACTIONS)
         self.action_space = (spaces.Dict({"action": moves, "speed": spaces.Box(0.0, 1.0, (1,),
@@ -81,10 +84,10 @@ class NavEnv(gymnasium.Env):
     def _split(self, full: dict, info: dict) -> tuple[dict, dict]:
         """(observation, info): the privileged fields go to ``info`` (and stay in the
         observation with ``privileged_obs=True``)."""
-        info.update({key: full[key] for key in PRIVILEGED if key in full})
+        info.update({key: full[key] for key in self.privileged})
         if self.privileged_obs:
             return full, info
-        return {key: value for key, value in full.items() if key not in PRIVILEGED}, info
+        return {key: value for key, value in full.items() if key not in self.privileged}, info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -109,3 +109,17 @@ def test_success_is_within_target_radius_of_the_object():
     assert task._succeeded(near - 0.5 * np.array([np.cos(spot.heading), np.sin(spot.heading)]), ".")
     assert not task._succeeded(near - 1.2 * np.array([np.cos(spot.heading), np.sin(spot.heading)]),
                                "G")
+
+
+def test_gymnasium_target_env_shows_the_target_and_keeps_its_kind_private():
+    import gymnasium
+
+    import envs  # noqa: F401  (registers the ids)
+    from envs.gym_env import TARGET_PRIVILEGED
+
+    env = gymnasium.make("mindagger/TargetNav-v0", **SMALL)
+    obs, info = env.reset(seed=0)
+    assert set(obs) == {"pixels", "velocity", "target", "scene_id"}
+    obs, _, _, _, info = env.step(int(info["geodesic_action"]))
+    assert set(TARGET_PRIVILEGED) <= set(info) and "target_kind" not in obs
+    assert obs["target"].shape == obs["pixels"].shape
