@@ -167,17 +167,18 @@ class DisagreementFilter(WriteFilter):
         disagree = tensordict.get("disagree", None)
         if disagree is None:
             disagree = tensordict.get("learner_action") != tensordict.get("expert_action")
+        keep = disagree
         if self.agreeing > 0.0:
-            disagree = disagree | (self._draws(tensordict) < self.agreeing).reshape(disagree.shape)
+            keep = keep | (self._draws(tensordict) < self.agreeing).reshape(keep.shape)
         if self.margin <= 0.0:
-            return disagree
+            return keep
         probs, label = tensordict.get("probs", None), tensordict.get("expert_action", None)
         if probs is None or label is None:
             raise KeyError("DisagreementFilter(margin>0) needs the learner's 'probs' and "
                            "pi_t's 'expert_action' in each batch (collectors.MixturePolicy "
                            "writes both); pass margin=0 to filter on 'disagree' alone.")
         p_label = probs.gather(-1, label.reshape(*probs.shape[:-1], 1).long()).squeeze(-1)
-        return disagree.reshape(p_label.shape) | (p_label < self.margin)
+        return keep.reshape(p_label.shape) | (p_label < self.margin)
 
     def extra_repr(self) -> str:
         return (f"margin={self.margin}, agreeing={self.agreeing}, "
