@@ -73,7 +73,8 @@ class MixturePolicy(TensorDictModuleBase):
     Args:
         learner: the network π_n. Either an ``nn.Module`` called on the pixels tensor (with at
             least one batch dimension; uint8 as stored by the env) and returning logits
-            ``(B, n_actions)``, or a ``TensorDictModuleBase`` reading ``pixels_key`` and
+            ``(B, n_actions)``, or a ``TensorDictModuleBase`` reading ``pixels_key`` (and any
+            other observation, e.g. the siamese network's ``target`` and ``scene_id``) and
             writing ``"logits"``. It is run in eval mode on the acting copy.
         schedule: who drives (:mod:`collectors.schedules`); default MinDagger α = 0.975^t.
         seed: seed of the per-step draws; each node draws from its own generator seeded
@@ -103,7 +104,9 @@ class MixturePolicy(TensorDictModuleBase):
         self.seed, self.speed, self.pixels_key = int(seed), bool(speed), pixels_key
         self.no_reversal = bool(no_reversal)
         self._last_action: torch.Tensor | None = None
-        self.in_keys = [pixels_key, "expert_action"]
+        extra = [k for k in getattr(learner, "in_keys", []) if k != pixels_key] \
+            if isinstance(learner, TensorDictModuleBase) else []
+        self.in_keys = [pixels_key, "expert_action", *extra]  # e.g. a siamese net's target
         self.out_keys = list(OUT_KEYS) + (["speed"] if speed else [])
         self._acting = _Hidden()
         self._generator: torch.Generator | None = None

@@ -140,22 +140,30 @@ class DaggerSchedule(Schedule):
     Args:
         beta0: β of the first trajectory (0.9 in seed 001).
         gamma: decay factor applied after each trajectory (0.95 in seed 001).
+        trajectories: seed 001's T, the trajectories of one iteration: β restarts at β0 every
+            T trajectories of a node, so β = β0·γ^(t mod T) (seed 001 §5.5: with a low T β
+            "never goes low"). ``None`` or 0: β decays for the whole run, β0·γ^t.
         max_nodes: see :class:`Schedule`.
     """
 
     name = "beta-decay"
 
     def __init__(self, beta0: float = 0.9, gamma: float = 0.95,
-                 max_nodes: int = DEFAULT_MAX_NODES):
+                 max_nodes: int = DEFAULT_MAX_NODES, trajectories: int | None = None):
         if not 0.0 <= beta0 <= 1.0:
             raise ValueError(f"beta0 must be in [0, 1], got {beta0}.")
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {gamma}.")
+        if trajectories is not None and int(trajectories) < 0:
+            raise ValueError(f"trajectories must be >= 0 (T per iteration; 0 = no restart), "
+                             f"got {trajectories}.")
         super().__init__(max_nodes)
         self.beta0, self.gamma = float(beta0), float(gamma)
+        self.trajectories = int(trajectories or 0)
 
     def value(self, t: int) -> float:
-        return self.beta0 * self.gamma ** t
+        k = t % self.trajectories if self.trajectories else t
+        return self.beta0 * self.gamma ** k
 
 
 class ExpertSchedule(Schedule):

@@ -23,6 +23,7 @@ FAMILIES = {"course": "course-train", "labmaze": "labmaze-static", "target": "ta
 #: Episode length (simulated seconds) per family when ``time_limit`` is None: seed 000's 30 s,
 #: seed 001's 500 steps for the targets.
 TIME_LIMITS = {"course": 30.0, "labmaze": 30.0, "target": 50.0}
+LOOKAHEADS = {"course": 3, "labmaze": 3, "target": 1}
 
 
 @dataclass
@@ -53,9 +54,11 @@ class NavConfig:
     """Which expert fills ``expert_action``: 'demo' (pi_t, follows the layout's single
     demonstration) or 'geodesic' (shortest path to the goal); ``geodesic_action`` always holds
     the latter. The TorchRL env observes both; the Gymnasium env returns them in ``info``."""
-    expert_lookahead: int = 3
+    expert_lookahead: int | None = None
     """How many cells ahead along its path the expert may aim when the straight line there is
-    clear of walls and hazards (1 = cell centre by cell centre)."""
+    clear of walls and hazards (1 = cell centre by cell centre); None: the family's
+    (:data:`LOOKAHEADS`: 3 in the mazes; 1 for 'target', whose expert must never touch a wall —
+    with 3 it grazed a corner in 13 of 128 episodes, with 1 in none)."""
     speed_action: bool = False
     """Accept a speed in [0, 1] with each action (seed 000 drives at the softmax probability)."""
     time_limit: float | None = None
@@ -94,6 +97,10 @@ class NavConfig:
             raise ValueError(f"image_size={self.image_size} is too small; use at least (8, 8)")
         if self.time_limit is None:
             self.time_limit = TIME_LIMITS[self.family]
+        if self.expert_lookahead is None:
+            self.expert_lookahead = LOOKAHEADS[self.family]
+        if int(self.expert_lookahead) < 1:
+            raise ValueError(f"expert_lookahead={self.expert_lookahead} must be at least 1 (cells)")
         if self.time_limit <= 0:
             raise ValueError(f"time_limit={self.time_limit} must be positive (seconds)")
 

@@ -279,10 +279,15 @@ class TargetTask(NavTask):
         self.target_view = self._view()[0].copy()
 
     def _spawn(self, layout, rng):
-        """A random floor cell at least 2 cells (by path) from the approach cell, from which
-        it is reachable, with a random heading."""
+        """A random floor cell at least 2 cells (by path) from the approach cell (1 in a scene
+        too small for that), from which it is reachable, with a random heading."""
         dist = distance_field(layout.walkable(), [layout.goal])
-        cells = [cell for cell in layout.cells(FLOOR + SPAWN) if dist[cell] >= 2]
+        reachable = [cell for cell in layout.cells(FLOOR + SPAWN) if dist[cell] >= 1]
+        if not reachable:
+            raise ValueError(f"{layout.name}: no floor cell reaches the target's approach cell "
+                             f"{layout.goal}; give the scene more floor")
+        far = [cell for cell in reachable if dist[cell] >= 2]
+        cells = far or reachable  # a tiny scene: the start may be the neighbouring cell
         cell = cells[int(rng.integers(len(cells)))]
         return cell_centre(cell, layout.shape[0], CELL), float(rng.uniform(-math.pi, math.pi))
 

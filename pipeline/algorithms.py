@@ -14,13 +14,22 @@ from dataclasses import dataclass, field
 
 from pipeline.errors import ConfigError
 
-IMITATION = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc")
+#: The imitation family in seed 000's courses (what ``make compare`` compares by default).
+MAZE_IMITATION = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc")
+#: Seed 001's target-driven presets: the imitation loop on the target world (envs.targets).
+TARGET_IMITATION = ("target-dagger", "target-mindagger")
+TARGET = TARGET_IMITATION
+IMITATION = MAZE_IMITATION + TARGET_IMITATION
+#: The rows driven by the alpha / beta schedules and the disagreement filter.
+ALPHA, BETA = ("mindagger", "target-mindagger"), ("dagger", "target-dagger")
+DISAGREEMENT = ("mindagger", "expert-mindagger", "target-mindagger")
 #: The buzz-wire members of the DQN family (seed 002): the world is envs.buzzwire, not a maze.
 WIRE = ("wire-dqn-gt", "wire-dqn-ef", "wire-dqn-pixels")
 DQN, AC = ("dqn",) + WIRE, ("ppo", "a3c")
 RL = DQN + AC
 ALL = IMITATION + RL
-#: The algorithms that drive the mazes (the maze world's options apply to these only).
+#: The algorithms that drive the mazes or the target scenes (the maze world's options apply to
+#: these only).
 MAZE = tuple(a for a in ALL if a not in WIRE)
 MAZE_RL = tuple(a for a in RL if a not in WIRE)
 
@@ -36,7 +45,8 @@ class Algorithm:
     network: str
     """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-q' (NavA3C's encoder + Q head),
     'wire-q-features' (dense Q-net on the buzz wire's 46 features), 'wire-q-pixels' (FENet's
-    trunk + a Q head), 'nav-a3c-d1d2' (CNN + 2 LSTMs)."""
+    trunk + a Q head), 'nav-a3c-d1d2' (CNN + 2 LSTMs), 'siamese' (seed 001's target-conditioned
+    network: losses.networks.SiameseTargetNet)."""
     loss: str
     """'nll', 'dqn', 'ppo-depth' or 'a2c-depth'."""
     schedule: str | None = None
@@ -45,7 +55,8 @@ class Algorithm:
     """Which states the dataset keeps: 'disagreement', 'all', 'entropy'; None: no dataset."""
     preset: dict = field(default_factory=dict)
     world: str = "maze"
-    """'maze' (envs.make_env's mazes) or 'buzzwire' (envs.buzzwire, seed 002's wire)."""
+    """'maze' (envs.make_env's mazes), 'target' (seed 001's target scenes, envs.targets) or
+    'buzzwire' (envs.buzzwire, seed 002's wire)."""
 
 
 _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
@@ -75,6 +86,16 @@ _WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
          "explore.eps_end": 1e-4, "explore.eps_frames": 100_000, "budget.minutes": 20.0,
          "eval.episodes": 1, "eval.every_minutes": 5.0}
 
+#: Seed 001's protocol on the target scenes (envs.targets): the shortest collision-free path
+#: as the label, full 32x48 views (the objects hang at eye height: no crop; the siamese trunk
+#: runs on two views per state), training episodes of up
+#: to 1,000 steps that end at a wall contact (collision-avoiding), evaluated on targets never
+#: trained on within 500 steps with a contact counted as a failure; alpha decays per pass
+#: through target-train's 16 (scene, target) pairs.
+_TARGET = {"world.train_suite": "target-train", "world.test_suite": "target-heldout-targets",
+           "world.expert": "geodesic", "world.crop_bottom": False, "world.time_limit": 100.0,
+           "world.image_size": (32, 48)}
+
 ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     Algorithm("mindagger", "imitation", "MinDagger (seed 000): alpha = 0.975^t mixture, keep "
               "the states where learner and pi_t disagree", "seed000", "nll",
@@ -89,6 +110,14 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
               "disagreement"),
     Algorithm("bc", "imitation", "behaviour cloning: pi_t always drives, keep every state",
               "seed000", "nll", "expert", "all"),
+    Algorithm("target-dagger", "imitation", "Deep DAgger (seed 001): the siamese network to "
+              "any target shown as an image; beta0 * 0.95^k over T = 50 trajectories, keep every "
+              "state", "siamese", "nll", "beta-decay", "all",
+              preset={**_TARGET, "schedule.trajectories": 50}, world="target"),
+    Algorithm("target-mindagger", "imitation", "MinDagger on the target task: the siamese "
+              "network, alpha = 0.975^t mixture, keep the states where learner and the "
+              "shortest-path expert disagree", "siamese", "nll", "alpha-decay", "disagreement",
+              preset={**_TARGET, "schedule.alpha_pass_runs": 16}, world="target"),
     Algorithm("dqn", "rl", "vision DQN (seed 002's learner in the mazes): epsilon-greedy "
               "nodes, frame-once replay, target network, on NavA3C's encoder", "nav-q", "dqn",
               preset=dict(_MAZE_DQN)),

@@ -26,12 +26,16 @@ def _views(batch: TensorDictBase, key: str, who: str) -> torch.Tensor:
 
 
 def mirror_half(batch: TensorDictBase, generator: torch.Generator | None = None, *,
-                pixels_key: str = "pixels", label_key: str = "expert_action") -> TensorDictBase:
+                pixels_key: str | tuple = "pixels",
+                label_key: str = "expert_action") -> TensorDictBase:
     """Mirror a random half of ``batch`` in place: pixels (B, H, W, C) flipped along W and
-    turn labels swapped. Returns ``batch``."""
-    pixels, labels = _views(batch, pixels_key, "mirror_half"), batch.get(label_key)
-    flip = torch.rand(pixels.shape[0], generator=generator) < 0.5
-    batch.set(pixels_key, torch.where(flip.view(-1, 1, 1, 1), pixels.flip(2), pixels))
+    turn labels swapped. ``pixels_key`` may name several views of each state (the target
+    world's ``("pixels", "target")``): a mirrored row flips all of them. Returns ``batch``."""
+    keys = (pixels_key,) if isinstance(pixels_key, str) else tuple(pixels_key)
+    views, labels = [_views(batch, k, "mirror_half") for k in keys], batch.get(label_key)
+    flip = torch.rand(views[0].shape[0], generator=generator) < 0.5
+    for key, pixels in zip(keys, views):
+        batch.set(key, torch.where(flip.view(-1, 1, 1, 1), pixels.flip(2), pixels))
     batch.set(label_key, torch.where(flip, MIRRORED_ACTION.to(labels.device)[labels], labels))
     return batch
 

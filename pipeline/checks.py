@@ -83,6 +83,8 @@ def suite_size(name: str, key: str, world: str = "maze") -> int:
     ``name`` holds; a :class:`ConfigError` naming ``key`` if none."""
     if world == "buzzwire":
         return _wire_suite_size(name, key)
+    if world == "target":
+        return len(_target_scenes(name, key)[1])
     from envs.suites import SUITES, load_suite
 
     if name not in SUITES and not (name.endswith(".txt") and Path(name).is_file()):
@@ -92,6 +94,39 @@ def suite_size(name: str, key: str, world: str = "maze") -> int:
         return len(load_suite(name))
     except (OSError, ValueError) as err:
         _fail(key, name, f"the suite file cannot be read ({err})")
+
+
+def _target_scenes(name: str, key: str) -> tuple:
+    """(scenes, (scene, target) pairs) of target suite ``name``; a ConfigError naming ``key``."""
+    from envs.targets import TARGET_SUITES, load_target_suite, pairs
+
+    if name not in TARGET_SUITES and not (name.endswith(".txt") and Path(name).is_file()):
+        _fail(key, name, f"no such target suite; use one of {', '.join(TARGET_SUITES)} or the "
+                         "path of an existing target suite file ending in .txt")
+    try:
+        scenes = load_target_suite(name)
+    except (OSError, ValueError) as err:
+        _fail(key, name, f"the target suite file cannot be read ({err})")
+    return scenes, pairs(scenes)
+
+
+def _check_target(config) -> None:
+    """Seed 001's protocol: the shortest-path expert labels; a network with one head per
+    training scene is evaluated only on those scenes (a scene's id picks its head)."""
+    w = config.world
+    if w.expert != "geodesic":
+        _fail("world.expert", w.expert, "the target scenes have no demonstration: use geodesic "
+              "(the shortest collision-free path to the drawn target)")
+    if config.net.shared_head:
+        return
+    train, _ = _target_scenes(w.train_suite, "world.train_suite")
+    test, _ = _target_scenes(w.test_suite, "world.test_suite")
+    grids = [scene.rows for scene in train]
+    strangers = [s.name for i, s in enumerate(test) if i >= len(grids) or s.rows != grids[i]]
+    if strangers:
+        _fail("world.test_suite", w.test_suite, f"its scenes {strangers[:3]} are not the "
+              f"training scenes of {w.train_suite!r} in the same order, and this network has one "
+              "head per training scene: set net.shared_head=true to evaluate on other scenes")
 
 
 def _wire_suite_size(name: str, key: str) -> int:
@@ -119,6 +154,8 @@ def _check_world(config) -> None:
     count = suite_size(w.test_suite, "world.test_suite", world)
     if world == "buzzwire":
         _check_wire(config, count)
+    if world == "target":
+        _check_target(config)
     if config.eval.layouts > count:
         _fail("eval.layouts", config.eval.layouts, f"the test suite {w.test_suite!r} has "
               f"{count} layouts; use 0 (all) to {count}")

@@ -35,7 +35,8 @@ from pipeline.reporting.video import EpisodeVideo
 
 #: Keys of :func:`evaluate_policy`'s result (all floats).
 METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes",
-           "return", "return_std", "successes", "success_lo", "success_hi")
+           "return", "return_std", "successes", "success_lo", "success_hi", "collision_rate",
+           "path_ratio", "success_length")
 EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 
 
@@ -87,7 +88,8 @@ class Episode:
     distances are arc length to the finish point): geodesic metres to the goal at the start (SPL's
     shortest path length l) and at the end, metres travelled (the sum of the position changes
     per control step: SPL's p), steps where the executed action equals pi_t's label
-    ``expert_action``, and the return (undiscounted sum of the env's rewards)."""
+    ``expert_action``, the return (undiscounted sum of the env's rewards) and whether the agent
+    touched a wall (``collision``; False where the env reports none)."""
 
     success: bool = False
     death: bool = False
@@ -97,6 +99,12 @@ class Episode:
     path_length: float = 0.0
     agreements: int = 0
     reward_sum: float = 0.0
+    collision: bool = False
+
+    @property
+    def path_ratio(self) -> float:
+        """Metres travelled per metre of the shortest path (1 = the shortest path)."""
+        return self.path_length / self.start_distance if self.start_distance > 0 else 1.0
 
     @property
     def spl(self) -> float:
@@ -135,21 +143,26 @@ def episode_from_rollout(rollout: TensorDictBase) -> Episode:
     actions, labels = rollout.get("action").reshape(-1), rollout.get("expert_action").reshape(-1)
     # a maze episode dies in lava or water; a buzz-wire episode "dies" when the loop hits
     death = nxt.get("death")[-1] if "death" in nxt.keys() else nxt.get("hit").any()
+    collision = bool(nxt.get("collision").any()) if "collision" in nxt.keys() else False
     return Episode(success=bool(_scalar(nxt.get("success")[-1])),
                    death=bool(_scalar(death)), steps=int(rollout.shape[0]),
                    start_distance=_scalar(rollout.get("geodesic_distance")[0]),
                    final_distance=_scalar(nxt.get("geodesic_distance")[-1]), path_length=path,
                    agreements=int((actions == labels).sum()),
-                   reward_sum=float(nxt.get("reward").double().sum()))
+                   reward_sum=float(nxt.get("reward").double().sum()), collision=collision)
 
 
 def summarise(episodes: list[Episode]) -> dict:
     """:data:`METRICS` over ``episodes`` (floats; accuracy pools all decisions), the return's
-    mean and standard deviation, and the success count with its Wilson 95 % interval."""
+    mean and standard deviation, the success count with its Wilson 95 % interval, the share of
+    episodes with a wall contact, and over the successful episodes the mean steps
+    (``success_length``: seed 001's trajectory length) and metres travelled per metre of the
+    shortest path (``path_ratio``; both NaN without a success)."""
     if not episodes:
         raise ValueError("no episodes to summarise")
     mean = lambda values: float(np.mean(list(values)))
     steps, successes = sum(e.steps for e in episodes), sum(e.success for e in episodes)
+    won = [e for e in episodes if e.success]
     returns = np.array([e.reward_sum for e in episodes], dtype=np.float64)
     lo, hi = wilson_interval(successes, len(episodes))
     return {"success": mean(e.success for e in episodes),
@@ -160,7 +173,10 @@ def summarise(episodes: list[Episode]) -> dict:
             "death_rate": mean(e.death for e in episodes),
             "episodes": float(len(episodes)),
             "return": float(returns.mean()), "return_std": float(returns.std()),
-            "successes": float(successes), "success_lo": lo, "success_hi": hi}
+            "successes": float(successes), "success_lo": lo, "success_hi": hi,
+            "collision_rate": mean(e.collision for e in episodes),
+            "path_ratio": mean(e.path_ratio for e in won) if won else math.nan,
+            "success_length": mean(e.steps for e in won) if won else math.nan}
 
 
 # -- weights ------------------------------------------------------------------------------
@@ -350,7 +366,8 @@ def evaluate_policy(spec: EvalSpec, weights, video_path=None) -> dict:
     Returns floats: ``success`` (rate), ``distance`` (mean final geodesic metres), ``accuracy``
     (fraction of all decisions equal to pi_t's label), ``episode_length``, ``spl``,
     ``death_rate``, ``episodes``, ``return``/``return_std``, ``successes`` (count) and its
-    Wilson 95 % interval ``success_lo``/``success_hi``.
+    Wilson 95 % interval ``success_lo``/``success_hi``, ``collision_rate``, and over the
+    successful episodes ``success_length`` (steps) and ``path_ratio`` (see :func:`summarise`).
     """
     return EvalSession(spec).run(weights, video_path)
 

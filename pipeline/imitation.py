@@ -21,7 +21,7 @@ import torch
 from collectors import make_dataset
 from collectors.dataset import dataset_runs, label_shares, save_dataset
 from collectors.store import DatasetStateError
-from losses import NLLLoss, make_seed000_policy
+from losses import NLLLoss
 from pipeline import parts
 from pipeline.augment import colour_jitter, mirror_half, random_shift
 from pipeline.checks import observed_size
@@ -34,8 +34,9 @@ from pipeline.safety import guarded_step
 def train(run: RunDir) -> dict:
     """Train the run's imitation algorithm until its budget is spent; the last metrics row."""
     cfg, h = run.config, Harness(run)
-    net = parts.build_network(*parts.network_spec(cfg)).to(h.device)
-    loss = NLLLoss(make_seed000_policy(net))
+    kind, options = parts.network_spec(cfg)
+    net = parts.build_network(kind, options).to(h.device)
+    loss = NLLLoss(parts.network_module(kind, net))
     optimiser = parts.make_optimiser(cfg, net.parameters())
     schedule, write_filter = parts.schedule_and_filter(cfg)
     family = h.restore(net, optimiser)
@@ -48,6 +49,7 @@ def train(run: RunDir) -> dict:
     policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(acting)
     nodes = parts.agent_nodes(cfg, policy, dataset, seed=cfg.seed + h.counters["evaluations"])
     augment_rng = torch.Generator().manual_seed(cfg.seed)
+    views = ("pixels", "target") if parts.stores_target(cfg) else "pixels"
 
     def state() -> dict:
         save_dataset(dataset)  # the cursor first: the states are already on disk
@@ -85,8 +87,8 @@ def train(run: RunDir) -> dict:
             # -- the learner update ----------------------------------------------------------
             net.train()
             batch = dataset.sample(cfg.optim.batch_size).to(h.device)
-            if cfg.net.mirror:
-                mirror_half(batch, augment_rng)
+            if cfg.net.mirror:  # the target view too: a mirrored scene holds a mirrored target
+                mirror_half(batch, augment_rng, pixels_key=views)
             random_shift(batch, cfg.net.shift, augment_rng)
             colour_jitter(batch, cfg.net.jitter, augment_rng)
             out = loss(batch)
@@ -109,6 +111,7 @@ def _open_dataset(cfg, run: RunDir, write_filter, family: dict | None):
     try:
         return make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
                             capacity=cfg.replay.capacity, seed=cfg.seed,
+                            target=parts.stores_target(cfg),
                             expected_size=(family or {}).get("dataset_size", 0))
     except DatasetStateError as err:
         raise ConfigError(f"RESUME: {err}") from None

@@ -20,8 +20,8 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-from pipeline.algorithms import (AC, ALGORITHMS, ALL, DQN, IMITATION, MAZE, MAZE_RL, RL, WIRE,
-                                 algorithm)
+from pipeline.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
+                                 MAZE, MAZE_RL, RL, TARGET, WIRE, algorithm)
 
 
 def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
@@ -79,6 +79,10 @@ class World:
     death_reward: float = _opt(-10.0, "reward for entering lava or water (ends the episode)",
                                algos=MAZE_RL)
     apple_reward: float = _opt(1.0, "reward per apple, each once per episode", algos=MAZE_RL)
+    collisions: str = _opt("end", "what a wall contact does to a training episode of the "
+                           "target scenes: 'end' (seed 001's collision-avoiding training) or "
+                           "'ignore' (collision-indifferent); the evaluation always counts a "
+                           "contact as a failure", choices=("end", "ignore"), algos=TARGET)
 
 
 @dataclass
@@ -156,14 +160,17 @@ class Schedule:
     """Who drives the agent nodes: pi_t or the learner (collectors.schedules)."""
 
     alpha_decay: float = _opt(0.975, "alpha = alpha_decay ** t, t = passes through the "
-                              "training mazes", algos=("mindagger",), lo=0, hi=1)
+                              "training mazes", algos=ALPHA, lo=0, hi=1)
     alpha_pass_runs: int = _opt(20, "agent runs (all nodes) per step of t (seed 000: its 20 "
                                 "training mazes); 0 = t counts each node's own runs",
-                                algos=("mindagger",), lo=0)
-    beta0: float = _opt(0.9, "initial beta (probability that pi_t drives)", algos=("dagger",),
+                                algos=ALPHA, lo=0)
+    beta0: float = _opt(0.9, "initial beta (probability that pi_t drives)", algos=BETA,
                         lo=0, hi=1)
-    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** trajectories",
-                             algos=("dagger",), lo=0, hi=1)
+    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** k after k trajectories of "
+                             "the node (seed 001's gamma)", algos=BETA, lo=0, hi=1)
+    trajectories: int = _opt(0, "seed 001's T: beta restarts at beta0 every T trajectories of "
+                             "a node (an iteration), so k counts within it; 0 = never "
+                             "restarts", algos=BETA, lo=0)
     entropy_threshold: float = _opt(0.9, "entropy (nats) above which pi_t takes over and the "
                                     "state is kept", algos=("active-dagger",), lo=0)
 
@@ -178,6 +185,11 @@ class Net:
                         "(the worlds are mirror-symmetric)", algos=IMITATION)
     shift: int = _opt(0, "shift each view of a batch by up to this many pixels (border "
                       "repeated; 0 = off)", algos=IMITATION, lo=0, hi=8)
+    shared_head: bool = _opt(False, "the siamese network's one head for every scene instead of "
+                             "one per training scene (seed 001, Zhu et al.); needed to evaluate "
+                             "on scenes never trained on", algos=TARGET)
+    embed: int = _opt(512, "width of the siamese, fusion and head layers (seed 001: 512)",
+                      algos=TARGET, lo=8)
     jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
                          "batch, factors in [1 - jitter, 1 + jitter] (0 = off)",
                          algos=IMITATION, lo=0, hi=1, hi_open=True)
@@ -214,11 +226,11 @@ class Replay:
     keep_margin: float = _opt(0.0, "MinDagger's write filter also keeps the states where the "
                               "learner agrees with pi_t but gives pi_t's action a probability "
                               "below this (0 = seed 000: disagreements only)",
-                              algos=("mindagger", "expert-mindagger"), lo=0, hi=1)
+                              algos=DISAGREEMENT, lo=0, hi=1)
     keep_agreeing: float = _opt(0.0, "MinDagger's write filter also keeps this share of the "
                                 "states where learner and pi_t agree, drawn at random with the "
                                 "run's seed (0 = seed 000: disagreements only)",
-                                algos=("mindagger", "expert-mindagger"), lo=0, hi=1)
+                                algos=DISAGREEMENT, lo=0, hi=1)
     updates_per_batch: int = _opt(4, "learner updates per collected worker batch", algos=DQN,
                                   lo=1)
     disk_check: str = _opt("refuse", "before a run starts: 'refuse' it when its dataset or "

@@ -19,6 +19,7 @@ from torchrl.envs import Compose
 
 import envs
 from envs.actions import NUM_ACTIONS
+from envs.core import TIME_LIMITS
 from pipeline.algorithms import algorithm
 from pipeline.checks import observed_size
 
@@ -26,16 +27,30 @@ from pipeline.checks import observed_size
 Q_NETWORKS = ("nav-q", "seed000-q", "wire-q-features", "wire-q-pixels")
 
 
-def env_options(cfg) -> dict:
-    """``envs.NavConfig`` options of the training and evaluation worlds (suite apart)."""
+def env_options(cfg, evaluation: bool = False) -> dict:
+    """``envs.NavConfig`` options of the training (or the ``evaluation``) world, suite apart.
+
+    The target scenes (seed 001) train with ``world.collisions`` and ``world.time_limit``; their
+    evaluation always ends an episode at a wall contact (a failure) and after 500 steps (the
+    family's 50 s; ``world.time_limit`` where it is shorter), seed 001's test protocol.
+    """
     w = cfg.world
     options = {"image_size": tuple(w.image_size), "crop_bottom": w.crop_bottom,
                "time_limit": w.time_limit, "depth": uses_depth(cfg)}
+    if stores_target(cfg):
+        options.update(family="target", collision_ends_episode=evaluation or w.collisions == "end")
+        if evaluation:
+            options["time_limit"] = min(w.time_limit, TIME_LIMITS["target"])
     if cfg.family == "imitation":
         return {**options, "speed_action": w.speed_action, "expert": w.expert}
     return {**options, "random_spawn": w.random_spawn, "goal_reward": w.goal_reward,
             "death_reward": w.death_reward, "apple_reward": w.apple_reward,
             "progress_reward": w.progress_scale if w.reward == "progress" else 0.0}
+
+
+def stores_target(cfg) -> bool:
+    """Whether the run drives seed 001's target scenes (observations ``target``, ``scene_id``)."""
+    return algorithm(cfg.algo).world == "target"
 
 
 def uses_depth(cfg) -> bool:
@@ -129,7 +144,7 @@ def world_factory(cfg, suite: str | None = None, textures: str | None = None):
     kind, options = network_spec(cfg)
     transforms = NavTransforms(options) if kind == "nav-a3c-d1d2" else None
     return WorldFactory(suite or cfg.world.train_suite, textures or cfg.world.textures,
-                        env_options(cfg), transforms)
+                        env_options(cfg, evaluation=suite is not None), transforms)
 
 
 def test_textures(cfg) -> str:
@@ -178,6 +193,12 @@ def network_spec(cfg) -> tuple[str, dict]:
     in_hw = list(observed_size(cfg))
     if kind == "seed000":
         return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout}
+    if kind == "siamese":
+        from envs.targets import load_target_suite
+
+        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "embed": cfg.net.embed,
+                      "num_scenes": len(load_target_suite(cfg.world.train_suite)),
+                      "shared_head": cfg.net.shared_head}
     if algorithm(cfg.algo).world == "buzzwire":
         actions = 27 if cfg.wire.noop else 26
         return kind, ({"num_actions": actions} if kind == "wire-q-features"
@@ -208,6 +229,10 @@ def build_network(kind: str, options: dict) -> nn.Module:
     options = {**options, "in_hw": tuple(options["in_hw"])}
     if kind == "seed000":
         return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0))
+    if kind == "siamese":
+        from losses.networks import SiameseTargetNet
+
+        return SiameseTargetNet(**options)
     if kind == "seed000-q":
         return make_q_network(in_hw=options["in_hw"], dropout=0.0,
                               num_actions=options.get("num_actions", NUM_ACTIONS))
@@ -218,7 +243,19 @@ def build_network(kind: str, options: dict) -> nn.Module:
 
         return make_nav_q_network(options["in_hw"], options.get("num_actions", NUM_ACTIONS))
     raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q, wire-q-features, "
-                     "wire-q-pixels, nav-a3c-d1d2 or nav-q")
+                     "wire-q-pixels, nav-a3c-d1d2, nav-q or siamese")
+
+
+#: What the imitation networks read, by kind: the NLL loss and the nodes' mixture feed these.
+NETWORK_IN_KEYS = {"seed000": ("pixels",), "siamese": ("pixels", "target", "scene_id")}
+
+
+def network_module(kind: str, network: nn.Module):
+    """``network`` as the TensorDict module ``NETWORK_IN_KEYS[kind] -> "logits"`` that the NLL
+    loss trains and the mixture policy acts with."""
+    from tensordict.nn import TensorDictModule
+
+    return TensorDictModule(network, in_keys=list(NETWORK_IN_KEYS[kind]), out_keys=["logits"])
 
 
 def init_network(cfg, network: nn.Module) -> None:
@@ -243,7 +280,8 @@ def schedule_and_filter(cfg):
 
     row, s = algorithm(cfg.algo), cfg.schedule
     kwargs = {"alpha-decay": {"decay": s.alpha_decay, "pass_runs": s.alpha_pass_runs or None},
-              "beta-decay": {"beta0": s.beta0, "gamma": s.beta_decay},
+              "beta-decay": {"beta0": s.beta0, "gamma": s.beta_decay,
+                             "trajectories": s.trajectories},
               "entropy-gate": {"threshold": s.entropy_threshold}}.get(row.schedule, {})
     if row.write_filter == "disagreement":
         kwargs.update(margin=cfg.replay.keep_margin, agreeing=cfg.replay.keep_agreeing,
@@ -270,11 +308,12 @@ class PolicyFactory:
 
     def wrap(self, network: nn.Module):
         cfg, kind = self.cfg, algorithm(self.cfg.algo).network
-        if kind == "seed000":
+        if kind in NETWORK_IN_KEYS:
             from collectors import LearnerSchedule, MixturePolicy
 
             schedule = self.schedule if self.role == "nodes" else LearnerSchedule()
-            return MixturePolicy(network, schedule, seed=cfg.seed,
+            learner = network if kind == "seed000" else network_module(kind, network)
+            return MixturePolicy(learner, schedule, seed=cfg.seed,
                                  speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal,
                                  epsilon=cfg.eval.epsilon if self.role == "eval" else 0.0)
         if kind in Q_NETWORKS:

@@ -76,7 +76,9 @@ def bytes_per_row(config) -> int:
     if config.family == "imitation":
         from collectors.dataset import example_record, row_bytes
 
-        return row_bytes(example_record(observed_size(config)))
+        from pipeline.parts import stores_target
+
+        return row_bytes(example_record(observed_size(config), target=stores_target(config)))
     from pipeline.algorithms import DQN
 
     if config.algo in DQN:

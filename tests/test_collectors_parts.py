@@ -48,6 +48,17 @@ def test_dagger_beta_decays_after_each_trajectory():
     assert DaggerSchedule(beta0=0.5, gamma=0.8).value(3) == pytest.approx(0.5 * 0.8 ** 3)
 
 
+def test_dagger_beta_restarts_every_T_trajectories_of_a_node():
+    """Seed 001: T trajectories per iteration, beta decayed after each, beta0 again at the
+    next iteration; the nodes count their own trajectories."""
+    schedule = DaggerSchedule(beta0=0.9, gamma=0.95, trajectories=3)
+    betas = [schedule.start_run(node=0)[1] for _ in range(7)]
+    assert betas == pytest.approx([0.9, 0.9 * 0.95, 0.9 * 0.95 ** 2] * 2 + [0.9])
+    assert schedule.start_run(node=1)[1] == pytest.approx(0.9)  # node 1's first trajectory
+    with pytest.raises(ValueError, match="trajectories"):
+        DaggerSchedule(trajectories=-1)
+
+
 def test_expert_and_deep_active_gates():
     probs = torch.tensor([[1.0, 0.0, 0.0, 0.0], [0.25] * 4, [0.7, 0.1, 0.1, 0.1],
                           [0.4, 0.3, 0.2, 0.1]])

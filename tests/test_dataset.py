@@ -53,6 +53,22 @@ def test_depth_is_stored_on_request(tmp_path):
     assert torch.equal(buffer[:10]["depth"], rows["depth"])
 
 
+def test_the_target_view_and_scene_are_stored_for_the_target_world(tmp_path):
+    rows = rollout_rows(10)
+    rows.set("target", rows["pixels"].flip(1))
+    rows.set("scene_id", torch.arange(10) % 3)
+    buffer = make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50, target=True)
+    buffer.extend(rows)
+    stored = buffer[:10]
+    assert torch.equal(stored["target"], rows["target"])
+    assert torch.equal(stored["scene_id"], rows["scene_id"])
+    with pytest.raises(KeyError, match="target"):  # rows of a maze world have no target view
+        buffer.extend(rollout_rows(4))
+    assert len(buffer) == 10  # nothing already stored is lost
+    with pytest.raises(ValueError, match="target=True"):  # reopened with the maze schema
+        make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50)
+
+
 def test_reopening_the_directory_restores_states_counts_and_samples(tmp_path):
     buffer = make_dataset(tmp_path, SIZE, write_filter=DisagreementFilter(), capacity=200,
                           seed=5)

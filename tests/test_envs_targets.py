@@ -63,18 +63,20 @@ def test_target_view_is_the_render_at_the_approach_pose_facing_the_object():
 
 
 @pytest.mark.parametrize("suite", TARGET_SUITES)
-def test_the_geodesic_expert_reaches_every_target_of_every_suite(suite):
-    task = task_for(suite, expert="geodesic")
+def test_the_geodesic_expert_reaches_every_target_of_every_suite_without_a_collision(suite):
+    task = task_for(suite, expert="geodesic", collision_ends_episode=True)
     assert task.max_steps == 500  # seed 001: success within 500 steps
-    for index in range(len(task.layouts)):
-        task.config.layout = index
-        obs, done, info = task.reset(), False, {}
-        assert obs["geodesic_distance"][0] >= 2  # the start is away from the target
-        while not done:
-            obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
-            done = terminated or truncated
-        assert info["success"], f"{task.layout.name}: the expert did not reach its target"
-        assert info["steps"] < 300
+    for k in range(2):  # two random starts per (scene, target) pair
+        for index in range(len(task.layouts)):
+            task.config.layout = index
+            obs, done, info = task.reset(), False, {}
+            assert obs["geodesic_distance"][0] >= 2  # the start is away from the target
+            while not done:
+                obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
+                done = terminated or truncated
+            assert not info["collision"], f"{task.layout.name}: the expert touched a wall"
+            assert info["success"], f"{task.layout.name}: the expert did not reach its target"
+            assert info["steps"] < 300
 
 
 def drive_into_a_wall(task, max_steps=80):

@@ -73,3 +73,18 @@ def test_with_value_returns_logits_and_a_value():
     net = SiameseTargetNet(HW, num_scenes=2, embed=16, with_value=True).eval()
     logits, value = net(views(5), views(5, 1), torch.tensor([0, 1, 0, 1, 1]))
     assert logits.shape == (5, 4) and value.shape == (5, 1)
+
+
+def test_repeated_target_views_are_embedded_once_with_the_same_result():
+    torch.manual_seed(0)
+    net = SiameseTargetNet((16, 24), num_scenes=2).eval()
+    views = torch.randint(0, 256, (3, 16, 24, 3), dtype=torch.uint8)
+    target = views[torch.tensor([0, 1, 0, 2, 1, 0])]
+    calls = []
+    hook = net.trunk.register_forward_hook(lambda m, i, o: calls.append(o.shape[0]))
+    with torch.no_grad():
+        once = net.embed_targets(target)
+    hook.remove()
+    assert calls == [3]  # three distinct views, one trunk pass
+    with torch.no_grad():
+        assert torch.allclose(once, net.embed(target), atol=1e-6)

@@ -147,8 +147,10 @@ def test_course_layouts_with_a_real_network_are_in_range_and_repeatable():
         assert 0.0 <= first[key] <= 1.0, key
     assert first["distance"] > 0 and 1 <= first["episode_length"] <= 40
     random = world(suite="course-train", textures="random", time_limit=4.0)
-    assert all(math.isfinite(v) for v in evaluate(random, factory, weights,
-                                                  layouts=[0, 2]).values())
+    result = evaluate(random, factory, weights, layouts=[0, 2])
+    over_successes = ("path_ratio", "success_length")  # NaN when no episode succeeded
+    assert all(math.isfinite(v) for k, v in result.items()
+               if k not in over_successes or result["successes"])
 
 
 class _FiveWay(nn.Module):

@@ -2,6 +2,7 @@
 process and in its own (pipeline.evaluator.Evaluator), on tiny course-test worlds; the
 NavTask-driving oracle (navtask_oracle) is the reference of its decisions and sums."""
 
+import math
 import os
 import signal
 import time
@@ -139,7 +140,7 @@ def test_repeated_evaluations_are_identical_with_random_textures_and_rng_is_left
     state = torch.get_rng_state()
     first = evaluate_policy(spec, weights)
     assert torch.equal(torch.get_rng_state(), state)  # the caller's torch RNG is untouched
-    assert evaluate_policy(spec, weights) == first
+    assert same_metrics(evaluate_policy(spec, weights), first)
     assert first["episodes"] == 4
 
 
@@ -169,7 +170,7 @@ def test_the_recurrent_actor_runs_and_repeats(exploration, tmp_path):
     weights = NavPolicyFactory(config)().state_dict()
     video = tmp_path / "first.mp4"
     first = evaluate_policy(spec, weights, video_path=video)
-    assert evaluate_policy(spec, weights) == first
+    assert same_metrics(evaluate_policy(spec, weights), first)
     assert first["episodes"] == 4 and 0.0 <= first["accuracy"] <= 1.0
     frames, _, image = read_video(video)
     assert image is not None and frames >= 2  # the decisions of episode 0, then its last view
@@ -182,6 +183,12 @@ def work_while_busy(evaluator, limit):
         a = torch.tanh(a @ a)
         count += 1
     return count
+
+
+def same_metrics(a: dict, b: dict) -> bool:
+    """Equal metrics, NaN equal to NaN (e.g. ``path_ratio`` with no success)."""
+    nan = lambda v: isinstance(v, float) and math.isnan(v)
+    return a.keys() == b.keys() and all(a[k] == b[k] or (nan(a[k]) and nan(b[k])) for k in a)
 
 
 @pytest.mark.serial
@@ -200,11 +207,12 @@ def test_the_evaluator_runs_off_the_main_path_and_matches_in_process(frames):
         niceness = os.getpriority(os.PRIO_PROCESS, 0)
         assert os.getpriority(os.PRIO_PROCESS, evaluator.pid) == min(19, niceness + 10)
         assert evaluator.submit(weights, {"frames": 300})  # the process and env are reused
-        assert evaluator.wait(timeout=60) == ({"frames": 300}, metrics)
+        tag, again = evaluator.wait(timeout=60)
+        assert tag == {"frames": 300} and same_metrics(again, metrics)
         pid = evaluator.pid
         start = time.monotonic()
     assert time.monotonic() - start < 5.0
-    assert evaluate_policy(spec, weights) == metrics  # same as in this process
+    assert same_metrics(evaluate_policy(spec, weights), metrics)  # same as in this process
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
 

@@ -34,7 +34,7 @@ def test_one_grammar_works_for_every_algorithm(algo):
     ("ppo", ["train_suite=nowhere.txt"], "world.train_suite='nowhere.txt': no such suite"),
     ("mindagger", ["eval.layouts=99"], "eval.layouts=99: the test suite 'course-test' has 10"),
     ("mindagger", ["nodes=65"], "nodes.count=65: this machine has"),
-    ("mindagger", ["beta0=0.5"], "'schedule.beta0' applies to algo dagger only, not mindagger"),
+    ("mindagger", ["beta0=0.5"], "'schedule.beta0' applies to algo dagger, target-dagger only, not mindagger"),
     ("ppo", ["replay.capacity=5"], "'replay.capacity' applies to algo"),
     ("dqn", ["loss.depth_coef=0"], "applies to algo ppo, a3c only, not dqn"),
     ("mindagger", ["eval_every_minutes=1"], "did you mean 'eval.every_minutes'"),

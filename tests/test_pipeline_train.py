@@ -159,6 +159,8 @@ def _agent_matches_policy_file(run, algo):
 def _network_action(network, kind, td) -> int:
     if kind == "seed000":
         return int(network(td["pixels"][None]).argmax(-1))
+    if kind == "siamese":
+        return int(network(td["pixels"][None], td["target"][None], td["scene_id"][None]).argmax(-1))
     if kind in parts.Q_NETWORKS:
         return int(network(td.clone())["action"])
     from torchrl.envs.utils import ExplorationType, set_exploration_type

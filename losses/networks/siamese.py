@@ -58,9 +58,23 @@ class SiameseTargetNet(nn.Module):
         """The siamese embedding of one view (the same layers for ``pixels`` and ``target``)."""
         return self.siamese(self.trunk(view))
 
+    def embed_targets(self, target: torch.Tensor) -> torch.Tensor:
+        """:meth:`embed` of each distinct target view once: a batch drawn from a few targets
+        (16 in ``target-train``) repeats them, and the trunk is most of an update's cost."""
+        lead = target.shape[:-3]
+        flat = target.reshape(-1, *target.shape[-3:])
+        if flat.shape[0] < 2:
+            return self.embed(target)
+        distinct, inverse = torch.unique(flat.reshape(flat.shape[0], -1), dim=0,
+                                         return_inverse=True)
+        if distinct.shape[0] == flat.shape[0]:
+            return self.embed(target)
+        embedded = self.embed(distinct.reshape(-1, *flat.shape[1:]))[inverse]
+        return embedded.reshape(*lead, embedded.shape[-1])
+
     def forward(self, pixels: torch.Tensor, target: torch.Tensor,
                 scene_id: torch.Tensor | None = None):
-        fused = self.fusion(torch.cat([self.embed(pixels), self.embed(target)], dim=-1))
+        fused = self.fusion(torch.cat([self.embed(pixels), self.embed_targets(target)], dim=-1))
         batch = fused.shape[:-1]
         flat = fused.reshape(-1, fused.shape[-1])
         if self.num_scenes == 1:
