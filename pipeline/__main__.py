@@ -140,7 +140,10 @@ def _eval(overrides: dict, as_json: bool) -> int:
     run = RunDir.read(run_dir, options)
     path = _video_path(run, video)
     metrics = evaluate_run(run, video_path=path)
-    print(json.dumps(metrics) if as_json else _report(metrics, path))
+    from pipeline.evaluation import json_metrics
+
+    print(json.dumps(json_metrics(metrics), allow_nan=False) if as_json
+          else _report(metrics, path))
     return 0
 
 
@@ -176,7 +179,7 @@ def _report(m: dict, video) -> str:
              f"  success  {m['success']:.3f}  95% interval [{m['success_lo']:.3f}, "
              f"{m['success_hi']:.3f}]  ({int(round(m['success'] * n))}/{n})"]
     for key in ("distance", "accuracy", "episode_length", "spl", "death_rate", "return",
-                "return_std"):
+                "return_std", "collision_rate", "success_length", "path_ratio"):
         if key in m:
             lines.append(f"  {key:<15}{m[key]:.3f}")
     if video:

@@ -18,15 +18,19 @@ from pipeline.errors import ConfigError
 MAZE_IMITATION = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc")
 #: Seed 001's target-driven presets: the imitation loop on the target world (envs.targets).
 TARGET_IMITATION = ("target-dagger", "target-mindagger")
-TARGET = TARGET_IMITATION
+#: Seed 001's baselines on the same scenes: the random walk, and target-driven RL (A3C).
+TARGET_RL = ("target-random", "target-a3c")
+TARGET = TARGET_IMITATION + TARGET_RL
+#: The rows on seed 001's siamese network.
+SIAMESE = TARGET_IMITATION + ("target-a3c",)
 IMITATION = MAZE_IMITATION + TARGET_IMITATION
 #: The rows driven by the alpha / beta schedules and the disagreement filter.
 ALPHA, BETA = ("mindagger", "target-mindagger"), ("dagger", "target-dagger")
 DISAGREEMENT = ("mindagger", "expert-mindagger", "target-mindagger")
 #: The buzz-wire members of the DQN family (seed 002): the world is envs.buzzwire, not a maze.
 WIRE = ("wire-dqn-gt", "wire-dqn-ef", "wire-dqn-pixels")
-DQN, AC = ("dqn",) + WIRE, ("ppo", "a3c")
-RL = DQN + AC
+DQN, AC = ("dqn",) + WIRE, ("ppo", "a3c", "target-a3c")
+RL = DQN + AC + ("target-random",)
 ALL = IMITATION + RL
 #: The algorithms that drive the mazes or the target scenes (the maze world's options apply to
 #: these only).
@@ -46,9 +50,10 @@ class Algorithm:
     """'seed000' (6-conv CNN), 'seed000-q' (its Q-values), 'nav-q' (NavA3C's encoder + Q head),
     'wire-q-features' (dense Q-net on the buzz wire's 46 features), 'wire-q-pixels' (FENet's
     trunk + a Q head), 'nav-a3c-d1d2' (CNN + 2 LSTMs), 'siamese' (seed 001's target-conditioned
-    network: losses.networks.SiameseTargetNet)."""
+    network: losses.networks.SiameseTargetNet), 'siamese-ac' (the same with a value output),
+    'uniform' (the random walk: losses.networks.UniformPolicyNet)."""
     loss: str
-    """'nll', 'dqn', 'ppo-depth' or 'a2c-depth'."""
+    """'nll', 'dqn', 'ppo-depth', 'a2c-depth' or 'none' (nothing is trained)."""
     schedule: str | None = None
     """Who drives the nodes (collectors.schedules name); None: the learner's own policy."""
     write_filter: str | None = None
@@ -92,9 +97,14 @@ _WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
 #: to 1,000 steps that end at a wall contact (collision-avoiding), evaluated on targets never
 #: trained on within 500 steps with a contact counted as a failure; alpha decays per pass
 #: through target-train's 16 (scene, target) pairs.
-_TARGET = {"world.train_suite": "target-train", "world.test_suite": "target-heldout-targets",
-           "world.expert": "geodesic", "world.crop_bottom": False, "world.time_limit": 100.0,
-           "world.image_size": (32, 48)}
+_TARGET_WORLD = {"world.train_suite": "target-train",
+                 "world.test_suite": "target-heldout-targets", "world.crop_bottom": False,
+                 "world.time_limit": 100.0, "world.image_size": (32, 48)}
+_TARGET = {**_TARGET_WORLD, "world.expert": "geodesic"}
+#: The baselines on the same scenes: Zhu et al.'s target-driven A3C (+10 at the target; the
+#: siamese network with a value output; no depth: it has no depth heads) and the random walk,
+#: which trains nothing (its budget collects frames only) and is evaluated as it is.
+_TARGET_RL = {**_RL_WORLD, **_TARGET_WORLD, "eval.episodes": 1}
 
 ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     Algorithm("mindagger", "imitation", "MinDagger (seed 000): alpha = 0.975^t mixture, keep "
@@ -140,6 +150,15 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
               "NavA3C+D1D2", "nav-a3c-d1d2", "a2c-depth", preset={
                   **_RL_WORLD, "onpolicy.batches": 1, "onpolicy.epochs": 1,
                   "loss.gae_lambda": 1.0, "optim.lr": 1e-4}),
+    Algorithm("target-a3c", "rl", "target-driven RL (seed 001's Table 1 baseline, Zhu et al.): "
+              "A2C steps per worker unroll on the siamese network with a value output, +10 at "
+              "the target", "siamese-ac", "a2c-depth", preset={
+                  **_TARGET_RL, "onpolicy.batches": 1, "onpolicy.epochs": 1,
+                  "loss.gae_lambda": 1.0, "optim.lr": 1e-4, "loss.depth_coef": 0.0},
+              world="target"),
+    Algorithm("target-random", "rl", "random walk (seed 001's Table 1 baseline): each of the "
+              "four actions with probability 1/4, nothing trained", "uniform", "none",
+              preset={**_TARGET_RL, "budget.minutes": 1.0}, world="target"),
 )}
 assert tuple(ALGORITHMS) == ALL
 

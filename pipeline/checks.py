@@ -113,11 +113,16 @@ def _target_scenes(name: str, key: str) -> tuple:
 def _check_target(config) -> None:
     """Seed 001's protocol: the shortest-path expert labels; a network with one head per
     training scene is evaluated only on those scenes (a scene's id picks its head)."""
+    from pipeline.algorithms import SIAMESE
+
     w = config.world
-    if w.expert != "geodesic":
+    if config.family == "imitation" and w.expert != "geodesic":
         _fail("world.expert", w.expert, "the target scenes have no demonstration: use geodesic "
               "(the shortest collision-free path to the drawn target)")
-    if config.net.shared_head:
+    if config.family == "rl" and config.loss.depth_coef > 0 and config.algo in SIAMESE:
+        _fail("loss.depth_coef", config.loss.depth_coef, "the siamese network has no depth heads: "
+              "use 0")
+    if config.net.shared_head or config.algo not in SIAMESE:
         return
     train, _ = _target_scenes(w.train_suite, "world.train_suite")
     test, _ = _target_scenes(w.test_suite, "world.test_suite")

@@ -10,7 +10,7 @@ course; RL: ``labmaze-test-20``, two seeded spawns a layout) and writes beside t
   pooled episodes with their Wilson interval, states collected (imitation) or frames (RL) with
   their t-interval, the x at which in-training success first reached ``level`` and, for
   imitation, each variant's states as a ratio of DAgger's (geometric means, with interval);
-* ``comparison.json``: every seed's figures;
+* ``comparison.json``: every seed's figures (``null`` where a seed never reached ``level``);
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
   seeds with its 95 % band.
 
@@ -27,9 +27,10 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from pipeline.algorithms import AC, IMITATION
+from pipeline.algorithms import AC, MAZE_IMITATION
 from pipeline.config import make_config
 from pipeline.errors import ConfigError
+from pipeline.evaluation import json_metrics
 from pipeline.reporting import seeds as stats
 from pipeline.rundir import RunDir
 
@@ -56,7 +57,7 @@ class Family:
 
 
 FAMILIES = {
-    "imitation": Family(tuple(Variant(a, a) for a in IMITATION), "course-test-100", 1,
+    "imitation": Family(tuple(Variant(a, a) for a in MAZE_IMITATION), "course-test-100", 1,
                         "dataset_size"),
     # Seed 003's question is how fast PPO learns to navigate with and without the depth
     # losses: the runs train and are evaluated on the same 20 larger layouts, random spawns.
@@ -66,8 +67,8 @@ FAMILIES = {
                  {"world.train_suite": "labmaze-test-20", "world.test_suite": "labmaze-test-20",
                   "eval.episodes": 1}),
 }
-DEFAULT_ALGOS = {"imitation": IMITATION, "rl": ("ppo", "ppo-no-depth")}
-assert all(v.algo in IMITATION + AC for f in FAMILIES.values() for v in f.variants)
+DEFAULT_ALGOS = {"imitation": MAZE_IMITATION, "rl": ("ppo", "ppo-no-depth")}
+assert all(v.algo in MAZE_IMITATION + AC for f in FAMILIES.values() for v in f.variants)
 
 
 def parse_list(text: str, what: str, convert=str) -> tuple:
@@ -192,7 +193,8 @@ def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
     options = {"world.test_suite": fam.final_suite, "eval.episodes": fam.final_episodes,
                "eval.layouts": final_layouts, "eval.video": False}
     metrics = evaluate_run(RunDir.read(run.path, options))
-    (run.path / "final-eval.json").write_text(json.dumps(metrics, indent=1) + "\n")
+    (run.path / "final-eval.json").write_text(json.dumps(json_metrics(metrics), indent=1,
+                                                         allow_nan=False) + "\n")
     return {"path": str(run.path), "final": metrics}
 
 
@@ -222,8 +224,8 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
     (folder / "comparison.md").write_text(table)
     (folder / "comparison.json").write_text(json.dumps(
         {"family_x": fam.x, "final_suite": fam.final_suite, "level": level,
-         "variants": {n: [asdict(r) for r in s.results] for n, s in summaries.items()}},
-        indent=1) + "\n")
+         "variants": {n: [json_metrics(asdict(r)) for r in s.results]
+                      for n, s in summaries.items()}}, indent=1, allow_nan=False) + "\n")
     draw_bands(curves, folder / "comparison.png", fam.x, len(seeds))
     print(table)
     return folder

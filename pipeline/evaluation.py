@@ -128,6 +128,13 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
     return lo, hi
 
 
+def json_metrics(metrics: dict) -> dict:
+    """``metrics`` for strict JSON: a NaN or infinite value (``path_ratio`` with no success)
+    becomes ``null``, which every JSON reader takes (Python's ``NaN`` is not JSON)."""
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v
+            for k, v in metrics.items()}
+
+
 def _scalar(tensor: torch.Tensor) -> float:
     return float(tensor.reshape(-1)[0])
 

@@ -10,6 +10,7 @@ non-finite loss or gradient stops the run or, with ``optim.nonfinite=skip``, is 
 * :class:`DQNLearner` (``dqn``, seed 002): the batch goes into the frame-once replay; after
   ``replay.min_size`` transitions, ``replay.updates_per_batch`` TD steps on uniform samples
   (n-step, double DQN), target updates, and epsilon decayed linearly with the frames.
+* :class:`NoLearner` (``none``: the random walk) updates nothing.
 * :class:`ActorCriticLearner` (``ppo-depth`` / ``a2c-depth``, seed 003): every
   ``onpolicy.batches`` unrolls, GAE, a standardised advantage and ``onpolicy.epochs`` steps on
   clipped PPO (or A2C) + entropy + value + ``depth_coef`` * (CE(D1) + CE(D2)).
@@ -20,6 +21,7 @@ from __future__ import annotations
 import torch
 
 from pipeline import parts
+from pipeline.algorithms import algorithm
 from pipeline.safety import check_space, guarded_step
 
 
@@ -121,7 +123,7 @@ class ActorCriticLearner:
         kwargs = dict(value_network=core, lambda_depth1=c.depth_coef, lambda_depth2=c.depth_coef,
                       gamma=c.gamma, lmbda=c.gae_lambda, entropy_coeff=c.entropy_coef,
                       critic_coeff=c.critic_coef)
-        if cfg.algo == "ppo":
+        if algorithm(cfg.algo).loss == "ppo-depth":
             self.loss = PPODepthLoss(self.network, clip_epsilon=c.clip_epsilon, **kwargs)
         else:
             self.loss = A2CDepthLoss(self.network, **kwargs)
@@ -173,5 +175,32 @@ class ActorCriticLearner:
         pass
 
 
+class NoLearner:
+    """The random walk (``target-random``): the nodes act with the network as it is and
+    nothing is updated; the run's frames, training episodes and evaluations are its figures."""
+
+    TRAIN_KEYS = ()
+
+    def __init__(self, cfg, harness, run_path):
+        self.network = parts.build_network(*parts.network_spec(cfg)).to(harness.device)
+        self.optimiser = parts.make_optimiser(cfg, self.network.parameters())  # never steps
+
+    def attach(self, policy) -> None:
+        pass
+
+    def learn(self, batch) -> None:
+        return None
+
+    def columns(self) -> dict:
+        return {}
+
+    def state(self) -> dict:
+        return {}
+
+    def load_state(self, state: dict) -> None:
+        pass
+
+
 #: The algorithm row's ``loss`` -> its learner.
-LEARNERS = {"dqn": DQNLearner, "ppo-depth": ActorCriticLearner, "a2c-depth": ActorCriticLearner}
+LEARNERS = {"dqn": DQNLearner, "ppo-depth": ActorCriticLearner, "a2c-depth": ActorCriticLearner,
+            "none": NoLearner}

@@ -21,7 +21,7 @@ import json
 from dataclasses import dataclass, field
 
 from pipeline.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
-                                 MAZE, MAZE_RL, RL, TARGET, WIRE, algorithm)
+                                 MAZE, MAZE_RL, RL, SIAMESE, TARGET, WIRE, algorithm)
 
 
 def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
@@ -187,9 +187,9 @@ class Net:
                       "repeated; 0 = off)", algos=IMITATION, lo=0, hi=8)
     shared_head: bool = _opt(False, "the siamese network's one head for every scene instead of "
                              "one per training scene (seed 001, Zhu et al.); needed to evaluate "
-                             "on scenes never trained on", algos=TARGET)
+                             "on scenes never trained on", algos=SIAMESE)
     embed: int = _opt(512, "width of the siamese, fusion and head layers (seed 001: 512)",
-                      algos=TARGET, lo=8)
+                      algos=SIAMESE, lo=8)
     jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
                          "batch, factors in [1 - jitter, 1 + jitter] (0 = off)",
                          algos=IMITATION, lo=0, hi=1, hi_open=True)

@@ -37,8 +37,9 @@ def env_options(cfg, evaluation: bool = False) -> dict:
     w = cfg.world
     options = {"image_size": tuple(w.image_size), "crop_bottom": w.crop_bottom,
                "time_limit": w.time_limit, "depth": uses_depth(cfg)}
-    if stores_target(cfg):
-        options.update(family="target", collision_ends_episode=evaluation or w.collisions == "end")
+    if stores_target(cfg):  # the shortest-path expert labels (and scores the RL baselines)
+        options.update(family="target", collision_ends_episode=evaluation or w.collisions == "end",
+                       expert="geodesic")
         if evaluation:
             options["time_limit"] = min(w.time_limit, TIME_LIMITS["target"])
     if cfg.family == "imitation":
@@ -193,12 +194,15 @@ def network_spec(cfg) -> tuple[str, dict]:
     in_hw = list(observed_size(cfg))
     if kind == "seed000":
         return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout}
-    if kind == "siamese":
+    if kind in ("siamese", "siamese-ac"):
         from envs.targets import load_target_suite
 
-        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "embed": cfg.net.embed,
+        return kind, {"in_hw": in_hw, "embed": cfg.net.embed,
+                      "dropout": cfg.net.dropout if cfg.family == "imitation" else 0.0,
                       "num_scenes": len(load_target_suite(cfg.world.train_suite)),
                       "shared_head": cfg.net.shared_head}
+    if kind == "uniform":
+        return kind, {}
     if algorithm(cfg.algo).world == "buzzwire":
         actions = 27 if cfg.wire.noop else 26
         return kind, ({"num_actions": actions} if kind == "wire-q-features"
@@ -226,6 +230,8 @@ def build_network(kind: str, options: dict) -> nn.Module:
         from losses import make_pixel_q_network
 
         return make_pixel_q_network(tuple(options["in_hw"]), options.get("num_actions", 26))
+    if kind == "uniform":
+        return actor_critic_module(kind, options)
     options = {**options, "in_hw": tuple(options["in_hw"])}
     if kind == "seed000":
         return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0))
@@ -233,6 +239,8 @@ def build_network(kind: str, options: dict) -> nn.Module:
         from losses.networks import SiameseTargetNet
 
         return SiameseTargetNet(**options)
+    if kind == "siamese-ac":
+        return actor_critic_module(kind, options)
     if kind == "seed000-q":
         return make_q_network(in_hw=options["in_hw"], dropout=0.0,
                               num_actions=options.get("num_actions", NUM_ACTIONS))
@@ -243,7 +251,21 @@ def build_network(kind: str, options: dict) -> nn.Module:
 
         return make_nav_q_network(options["in_hw"], options.get("num_actions", NUM_ACTIONS))
     raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q, wire-q-features, "
-                     "wire-q-pixels, nav-a3c-d1d2, nav-q or siamese")
+                     "wire-q-pixels, nav-a3c-d1d2, nav-q, siamese, siamese-ac or uniform")
+
+
+def actor_critic_module(kind: str, options: dict):
+    """The target baselines' TensorDict networks: 'siamese-ac' (pixels, target, scene_id ->
+    logits, state_value) and 'uniform' (the random walk's logits)."""
+    from tensordict.nn import TensorDictModule
+
+    from losses.networks import SiameseTargetNet, UniformPolicyNet
+
+    if kind == "uniform":
+        return TensorDictModule(UniformPolicyNet(), in_keys=["pixels"], out_keys=["logits"])
+    return TensorDictModule(SiameseTargetNet(**options, with_value=True, batch_norm=False),
+                            in_keys=list(NETWORK_IN_KEYS["siamese"]),
+                            out_keys=["logits", "state_value"])
 
 
 #: What the imitation networks read, by kind: the NLL loss and the nodes' mixture feed these.
@@ -330,7 +352,8 @@ class PolicyFactory:
     def exploration(self) -> str:
         """How the evaluation samples: 'deterministic' (argmax) or 'random' (seeded draws)."""
         kind = algorithm(self.cfg.algo).network
-        if kind == "nav-a3c-d1d2" and not self.cfg.eval.greedy:
+        if kind == "uniform" or (kind in ("nav-a3c-d1d2", "siamese-ac")
+                                 and not self.cfg.eval.greedy):
             return "random"
         if kind in Q_NETWORKS and self.role == "eval" and self.cfg.eval.epsilon > 0:
             return "random"  # epsilon-greedy: TorchRL's EGreedyModule acts only when random
@@ -339,12 +362,14 @@ class PolicyFactory:
 
 
 def nav_policy(network):
-    """The sampled NavA3C+D1D2 actor sharing ``network``'s modules (the depth heads unused)."""
+    """The sampled actor sharing ``network``'s modules: NavA3C+D1D2's without the depth heads,
+    or a target baseline's TensorDict network (:func:`actor_critic_module`) as it is."""
     from tensordict.nn import TensorDictSequential
     from torchrl.data import Categorical
     from torchrl.modules import ProbabilisticActor
 
-    core = TensorDictSequential(*[m for m in network.module if not _is_depth_head(m)])
+    core = TensorDictSequential(*[m for m in network.module if not _is_depth_head(m)]) \
+        if isinstance(network, TensorDictSequential) else network
     return ProbabilisticActor(core, in_keys=["logits"], out_keys=["action"],
                               distribution_class=torch.distributions.Categorical,
                               spec=Categorical(NUM_ACTIONS), return_log_prob=True)

@@ -36,7 +36,7 @@ def test_one_grammar_works_for_every_algorithm(algo):
     ("mindagger", ["nodes=65"], "nodes.count=65: this machine has"),
     ("mindagger", ["beta0=0.5"], "'schedule.beta0' applies to algo dagger, target-dagger only, not mindagger"),
     ("ppo", ["replay.capacity=5"], "'replay.capacity' applies to algo"),
-    ("dqn", ["loss.depth_coef=0"], "applies to algo ppo, a3c only, not dqn"),
+    ("dqn", ["loss.depth_coef=0"], "applies to algo ppo, a3c, target-a3c only, not dqn"),
     ("mindagger", ["eval_every_minutes=1"], "did you mean 'eval.every_minutes'"),
     ("ppo", ["loss.depth_cof=0"], "did you mean 'loss.depth_coef'"),
     ("mindagger", ["batch_size=many"], "optim.batch_size='many': expected int"),

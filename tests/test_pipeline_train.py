@@ -42,13 +42,16 @@ FAMILY = {
 UPDATES = 12
 #: Algorithms whose smoke test also continues a resumed run (one per loop and learner).
 CONTINUED = ("mindagger", "dqn", "ppo")
+#: Baselines that train nothing (seed 001's random walk): a budget of frames, no update.
+UNTRAINED = ("target-random",)
 
 
 def tiny_config(tmp_path, algo, **extra):
     family = "imitation" if algo in IMITATION else (
         "dqn" if algo == "dqn" else "wire" if algo in WIRE else "ac")
+    budget = {"frames": "64"} if algo in UNTRAINED else {"learner_updates": str(UPDATES)}
     return make_config(algo, {**COMMON, **FAMILY[family], "runs_dir": str(tmp_path),
-                              "run_name": algo, "learner_updates": str(UPDATES), **extra})
+                              "run_name": algo, **budget, **extra})
 
 
 def trainable(state: dict, network) -> dict:
@@ -66,24 +69,28 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     initial = {k: v.clone() for k, v in fresh.state_dict().items()}
 
     first = train(run)
-    assert first["learner_updates"] == UPDATES
+    updates = 0 if algo in UNTRAINED else UPDATES
+    assert first["learner_updates"] == updates
     saved = torch.load(run.checkpoint_path, weights_only=True)
     assert set(saved) == {"policy", "optimiser", "counters", "family"}
     moved = trainable(saved["policy"], fresh)
-    assert moved and any(not torch.equal(v, initial[k]) for k, v in moved.items()), \
-        "no trainable parameter moved"
+    assert moved and any(not torch.equal(v, initial[k]) for k, v in moved.items()) \
+        != (algo in UNTRAINED), "no trainable parameter moved (or a baseline's did)"
     assert all(torch.isfinite(v).all() for v in saved["policy"].values())
     losses = [v for k, v in first.items() if k.startswith("train_loss")]
-    assert losses and all(math.isfinite(v) for v in losses)
+    assert (losses and all(math.isfinite(v) for v in losses)) or algo in UNTRAINED
+    if algo in UNTRAINED:
+        assert first["frames"] >= 64
     assert first["success_lo"] <= first["success"] <= first["success_hi"]
     for name in ("config.json", "metrics.csv", "policy.pt", "figures"):
         assert (run.path / name).exists(), name
     assert list((run.path / "videos").glob("*.mp4"))
     logged = run.path / "logs" / "train"  # TorchRL CSV logger: options once, scalars per 5 updates
     assert "optim.lr" in (logged / "texts" / "hparams0.txt").read_text()
-    steps = [int(line.split(",")[0]) for line in
-             (logged / "scalars" / "train" / "lr.csv").read_text().split()]
-    assert steps and steps == sorted(steps) and all(b - a >= 5 for a, b in zip(steps, steps[1:]))
+    if algo not in UNTRAINED:  # no update, no training scalars
+        steps = [int(line.split(",")[0]) for line in
+                 (logged / "scalars" / "train" / "lr.csv").read_text().split()]
+        assert steps and steps == sorted(steps) and all(b - a >= 5 for a, b in zip(steps, steps[1:]))
 
     fenet = run.path / "fenet.pt"
     if algo == "wire-dqn-ef":  # its own FENet, trained before the budget, with its table
@@ -92,10 +99,10 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
         trained_at = fenet.stat().st_mtime_ns
     # a resume that restores nothing would start from fresh weights and zero counters
     same = RunDir.resume(run.path, {})
-    assert train(same)["learner_updates"] == UPDATES
+    assert train(same)["learner_updates"] == updates
     again = torch.load(run.checkpoint_path, weights_only=True)
     assert all(torch.equal(again["policy"][k], v) for k, v in saved["policy"].items())
-    assert again["counters"]["learner_updates"] == UPDATES
+    assert again["counters"]["learner_updates"] == updates
     if algo == "wire-dqn-ef":
         assert fenet.stat().st_mtime_ns == trained_at, "the resumed run trained a new FENet"
     evaluations = [0, 1]
@@ -144,14 +151,17 @@ def _agent_matches_policy_file(run, algo):
     network.load_state_dict(payload["state_dict"])
     network.eval()
     env = parts.world_factory(run.config, run.config.world.test_suite)(seed=3)
-    greedy = ({"eval.greedy": "true"} if algo in ("ppo", "a3c")
+    greedy = ({"eval.greedy": "true"} if algo in ("ppo", "a3c", "target-a3c")
               else {"eval.epsilon": "0"} if algo in DQN else {})
     agent = load_agent(run.path, **greedy)
     td = env.reset()
     for _ in range(5):
         agent.reset()
         action = agent.act(td)
-        assert action == _network_action(network, payload["network"], td)
+        if algo in UNTRAINED:  # the random walk samples: any of the four actions
+            assert 0 <= action < 4
+        else:
+            assert action == _network_action(network, payload["network"], td)
         td = env.rand_step(td)["next"]
 
 

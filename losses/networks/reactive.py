@@ -47,10 +47,11 @@ def last_kernel(in_hw: tuple[int, int], num_convs: int = len(SEED000_CHANNELS)) 
     return math.ceil(h / scale), math.ceil(w / scale)
 
 
-def _conv_block(c_in: int, c_out: int, kernel, stride: int, padding: int, dropout: float):
+def _conv_block(c_in: int, c_out: int, kernel, stride: int, padding: int, dropout: float,
+                batch_norm: bool = True):
     return [
         nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=padding),
-        nn.BatchNorm2d(c_out),
+        nn.BatchNorm2d(c_out) if batch_norm else nn.Identity(),
         nn.ELU(),
         nn.Dropout2d(dropout) if dropout > 0 else nn.Identity(),
     ]
@@ -66,6 +67,9 @@ class Seed000Trunk(nn.Module):
         out_channels: feature maps of the final convolution (= feature size), 128 in seed 000.
         dropout: spatial dropout probability after each convolution block (0 disables it).
         pixels_layout: ``"channels_last"`` (env output, default) or ``"channels_first"``.
+        batch_norm: batch normalisation of the input and after each convolution (seed 000);
+            ``False`` leaves it out (the input stays uint8 scaled to [0, 1]): for actor-critic
+            learners, whose nodes act on one state at a time in training mode.
     """
 
     def __init__(
@@ -76,6 +80,7 @@ class Seed000Trunk(nn.Module):
         out_channels: int = 128,
         dropout: float = 0.1,
         pixels_layout: str = "channels_last",
+        batch_norm: bool = True,
     ) -> None:
         super().__init__()
         if not 0.0 <= dropout < 1.0:
@@ -83,13 +88,13 @@ class Seed000Trunk(nn.Module):
         self.in_hw = (int(in_hw[0]), int(in_hw[1]))
         self.pixels_layout = check_layout(pixels_layout)
         self.out_features = out_channels
-        layers: list[nn.Module] = [nn.BatchNorm2d(3)]
+        layers: list[nn.Module] = [nn.BatchNorm2d(3) if batch_norm else nn.Identity()]
         c_in = 3
         for c_out in channels:
-            layers += _conv_block(c_in, c_out, 5, 2, 2, dropout)
+            layers += _conv_block(c_in, c_out, 5, 2, 2, dropout, batch_norm)
             c_in = c_out
         kernel = last_kernel(self.in_hw, len(channels))
-        layers += _conv_block(c_in, out_channels, kernel, 1, 0, dropout)
+        layers += _conv_block(c_in, out_channels, kernel, 1, 0, dropout, batch_norm)
         self.convs = nn.Sequential(*layers)
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:

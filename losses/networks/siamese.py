@@ -36,15 +36,17 @@ class SiameseTargetNet(nn.Module):
         embed: width of the siamese and fusion layers (512 in seed 001).
         dropout: spatial dropout of the trunk.
         with_value: each head also returns a state value (the actor-critic baseline).
+        batch_norm: the trunk's batch normalisation (off for the actor-critic baseline, whose
+            nodes act on single states).
     """
 
     def __init__(self, in_hw: tuple[int, int], *, num_scenes: int = 1, shared_head: bool = False,
                  num_actions: int = 4, embed: int = 512, dropout: float = 0.1,
-                 with_value: bool = False) -> None:
+                 with_value: bool = False, batch_norm: bool = True) -> None:
         super().__init__()
         if num_scenes < 1:
             raise ValueError(f"num_scenes must be at least 1, got {num_scenes}.")
-        self.trunk = Seed000Trunk(in_hw, dropout=dropout)
+        self.trunk = Seed000Trunk(in_hw, dropout=dropout, batch_norm=batch_norm)
         self.siamese = nn.Sequential(nn.Linear(self.trunk.out_features, embed), nn.ELU())
         self.fusion = nn.Sequential(nn.Linear(2 * embed, embed), nn.ELU())
         self.num_scenes = 1 if shared_head else int(num_scenes)
@@ -100,3 +102,19 @@ class SiameseTargetNet(nn.Module):
         if self.with_value:
             return out[..., :self.num_actions], out[..., self.num_actions:]
         return out
+
+
+class UniformPolicyNet(nn.Module):
+    """Seed 001's random-walk baseline as a network: the same logits for every state.
+
+    ``logits`` starts at zero, so a policy sampling from it picks each of the ``num_actions``
+    actions with probability 1/``num_actions`` whatever it sees (the observations are read only
+    for their batch shape). Nothing trains it: its run is the baseline's frames and evaluation.
+    """
+
+    def __init__(self, num_actions: int = 4) -> None:
+        super().__init__()
+        self.logits = nn.Parameter(torch.zeros(num_actions))
+
+    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
+        return self.logits.expand(*pixels.shape[:-3], self.logits.numel())
