@@ -38,7 +38,7 @@ eval: $(STAMP)
 	$(PY) -m pipeline eval RUN=$(RUN) $(ARGS)
 
 # Variants of a family, each on every seed, MINUTES per run (default 10), final evaluation on a
-# large held-out suite: make compare MINUTES=10 SEEDS=0,1,2 ALGOS=mindagger,dagger [FAMILY=rl]
+# large held-out suite: make compare MINUTES=10 SEEDS=0,1,2 ALGOS=mindagger,dagger [FAMILY=rl|target]
 MINUTES ?= 10
 SEEDS ?= 0
 FAMILY ?= imitation

@@ -206,7 +206,7 @@ def _check_nodes(config) -> None:
 
 
 def _check_family(config) -> None:
-    from pipeline.algorithms import DQN
+    from pipeline.algorithms import DQN, algorithm
 
     if config.family == "rl" and config.algo in DQN:
         r, e = config.replay, config.explore
@@ -217,7 +217,7 @@ def _check_family(config) -> None:
             _fail("explore.eps_end", e.eps_end, f"must not exceed explore.eps_init={e.eps_init}")
     elif config.family == "rl":
         h, w = observed_size(config)
-        if min(h, w) < 20:
+        if min(h, w) < 20 and algorithm(config.algo).network == "nav-a3c-d1d2":
             _fail("world.image_size", config.world.image_size, "NavA3C+D1D2 needs frames of "
                   "at least 20x20 after the crop, e.g. 24,32")
     elif config.replay.min_size > config.replay.capacity:

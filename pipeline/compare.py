@@ -4,7 +4,9 @@ policy driven on a large held-out suite, summarised with 95 % intervals.
 ``compare(overrides, family=..., algos=..., seeds=...)`` trains every (variant, seed) in
 ``<runs_dir>/compare-<time>/<variant>-seed<k>/`` with the same options, then evaluates each
 run's ``policy.pt`` on the family's final suite (imitation: ``course-test-100``, one episode a
-course; RL: ``labmaze-test-20``, two seeded spawns a layout) and writes beside them:
+course; RL: ``labmaze-test-20``, two seeded spawns a layout; target: ``target-train``, then
+``target-heldout-targets`` and ``target-heldout-scenes``, five starts a pair) and writes beside
+them:
 
 * ``comparison.md``: per variant, the mean final success over seeds with its t-interval, the
   pooled episodes with their Wilson interval, states collected (imitation) or frames (RL) with
@@ -12,7 +14,9 @@ course; RL: ``labmaze-test-20``, two seeded spawns a layout) and writes beside t
   imitation, each variant's states as a ratio of DAgger's (geometric means, with interval);
 * ``comparison.json``: every seed's figures (``null`` where a seed never reached ``level``);
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
-  seeds with its 95 % band.
+  seeds with its 95 % band;
+* the family's own report where it has one (target: seed 001's Table 1 and Figure 4,
+  :mod:`pipeline.compare_target`).
 
 The same command with the same ``log.run_name`` carries on: a run that has its
 ``final-eval.json`` is read back, one cut off before it is resumed, and a run made with other
@@ -21,13 +25,14 @@ options is refused before anything trains (a comparison of many runs can outlive
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from pipeline.algorithms import AC, MAZE_IMITATION
+from pipeline.algorithms import AC, MAZE_IMITATION, TARGET
 from pipeline.config import make_config
 from pipeline.errors import ConfigError
 from pipeline.evaluation import json_metrics
@@ -54,6 +59,12 @@ class Family:
     """The x of the success curves and of the 'first reached' column: a metrics.csv column."""
     overrides: dict = field(default_factory=dict)
     """Options every run of the family gets (before the user's)."""
+    extra_suites: tuple = ()
+    """Suites each run is also driven on (``final-eval-<suite>.json``); a suite the run's
+    network cannot drive (a per-scene head on strange scenes) is recorded as skipped."""
+    report: str = ""
+    """``module:function`` writing the family's own tables and figures beside the comparison:
+    ``function(folder, family, variants, seeds, runs)``."""
 
 
 FAMILIES = {
@@ -66,9 +77,25 @@ FAMILIES = {
                  "labmaze-test-20", 2, "frames",
                  {"world.train_suite": "labmaze-test-20", "world.test_suite": "labmaze-test-20",
                   "eval.episodes": 1}),
+    # Seed 001's Table 1 and Figure 4: every preset and baseline of the target task, each
+    # collision mode, on trained targets, held-out targets and (shared head only) held-out
+    # scenes; the random walk trains nothing: its budget is 2,048 frames of collection.
+    "target": Family((Variant("target-dagger", "target-dagger"),
+                      Variant("target-dagger-ignore", "target-dagger",
+                              {"world.collisions": "ignore"}),
+                      Variant("target-mindagger", "target-mindagger"),
+                      Variant("target-mindagger-ignore", "target-mindagger",
+                              {"world.collisions": "ignore"}),
+                      Variant("target-a3c", "target-a3c"),
+                      Variant("target-random", "target-random",
+                              {"budget.minutes": 0, "budget.frames": 2048})),
+                     "target-train", 5, "dataset_size",
+                     extra_suites=("target-heldout-targets", "target-heldout-scenes"),
+                     report="pipeline.compare_target:write_target_report"),
 }
-DEFAULT_ALGOS = {"imitation": MAZE_IMITATION, "rl": ("ppo", "ppo-no-depth")}
-assert all(v.algo in MAZE_IMITATION + AC for f in FAMILIES.values() for v in f.variants)
+DEFAULT_ALGOS = {"imitation": MAZE_IMITATION, "rl": ("ppo", "ppo-no-depth"),
+                 "target": tuple(v.name for v in FAMILIES["target"].variants)}
+assert all(v.algo in MAZE_IMITATION + AC + TARGET for f in FAMILIES.values() for v in f.variants)
 
 
 def parse_list(text: str, what: str, convert=str) -> tuple:
@@ -175,27 +202,44 @@ def _leaves(config) -> dict:
 
 def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
     """Train and evaluate one (variant, seed), reusing what an earlier ``compare`` with the
-    same folder left: a run with its final evaluation is read back, a cut-off one resumed."""
+    same folder left: a run with its final evaluation is read back, a cut-off one resumed;
+    an extra suite not yet driven is driven (no training)."""
     from pipeline.families import train
-    from pipeline.trained import evaluate_run
 
     path = Path(config.log.runs_dir) / config.log.run_name
     final = path / "final-eval.json"
     if final.exists():
         print(f"compare: {path.name} is done already (final-eval.json), reused", flush=True)
-        return {"path": str(path), "final": json.loads(final.read_text())}
-    if (path / "config.json").exists():
+    elif (path / "config.json").exists():
         print(f"compare: resuming {path.name}", flush=True)
-        run = RunDir.resume(path)
+        train(RunDir.resume(path))
     else:
-        run = RunDir.create(config)
-    train(run)
-    options = {"world.test_suite": fam.final_suite, "eval.episodes": fam.final_episodes,
+        train(RunDir.create(config))
+    suites = {suite: _final_eval(path, suite, fam, final_layouts, name)
+              for suite, name in ((fam.final_suite, "final-eval.json"),
+                                  *((s, f"final-eval-{s}.json") for s in fam.extra_suites))}
+    return {"path": str(path), "final": suites[fam.final_suite], "suites": suites}
+
+
+def _final_eval(path: Path, suite: str, fam: Family, final_layouts: int, name: str) -> dict:
+    """The run's metrics on ``suite`` (read back from ``name`` when an earlier call wrote it);
+    ``{"skipped": why}`` where the run's network cannot drive that suite."""
+    from pipeline.trained import evaluate_run
+
+    out = path / name
+    if out.exists():
+        return json.loads(out.read_text())
+    options = {"world.test_suite": suite, "eval.episodes": fam.final_episodes,
                "eval.layouts": final_layouts, "eval.video": False}
-    metrics = evaluate_run(RunDir.read(run.path, options))
-    (run.path / "final-eval.json").write_text(json.dumps(json_metrics(metrics), indent=1,
-                                                         allow_nan=False) + "\n")
-    return {"path": str(run.path), "final": metrics}
+    try:
+        metrics = json_metrics(evaluate_run(RunDir.read(path, options)))
+    except ConfigError as err:
+        if suite == fam.final_suite:
+            raise
+        print(f"compare: {path.name} not driven on {suite}: {err}", flush=True)
+        metrics = {"skipped": str(err)}
+    out.write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
+    return metrics
 
 
 def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
@@ -228,6 +272,9 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
                       for n, s in summaries.items()}}, indent=1, allow_nan=False) + "\n")
     draw_bands(curves, folder / "comparison.png", fam.x, len(seeds))
     print(table)
+    if fam.report:
+        module, function = fam.report.split(":")
+        getattr(importlib.import_module(module), function)(folder, fam, variants, seeds, runs)
     return folder
 
 
