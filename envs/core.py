@@ -210,8 +210,12 @@ class NavTask:
         rows, cols = self.layout.shape
         cell = cell_of(obs["position"], rows, cols, CELL)
         glyph = self.layout.rows[cell[0]][cell[1]]
-        success, death = self._succeeded(obs["position"], glyph), glyph in HAZARDS
         collision = self.maze.touching_wall()
+        # with contacts ending the episode (seed 001's test protocol), only a collision-free
+        # arrival counts: reaching the target while touching a wall is a failure
+        success = self._succeeded(obs["position"], glyph) and not (
+            collision and cfg.collision_ends_episode)
+        death = glyph in HAZARDS
         reward = cfg.goal_reward * success + cfg.death_reward * death
         for i in [i for i in self.apples_left if self.maze.apple_cells[i] == cell]:
             self.apples_left.discard(i)

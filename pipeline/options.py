@@ -21,7 +21,7 @@ import json
 from dataclasses import dataclass, field
 
 from pipeline.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
-                                 MAZE, MAZE_RL, RL, SIAMESE, TARGET, WIRE, algorithm)
+                                 MAZE, MAZE_RL, RL, SIAMESE, TARGET, algorithm)
 
 
 def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
@@ -109,6 +109,9 @@ class Nodes:
                              "the reverse), in the nodes and in evaluation: it removes two-step "
                              "left/right cycles (pi_t does it in 3 of 3,840 steps)",
                              algos=IMITATION)
+    backend: str = _opt("local", "where the nodes run: 'local' (worker processes of this machine) "
+                        "or 'ray' (TorchRL RayCollector workers on a Ray cluster; ray.* options)",
+                        choices=("local", "ray"), algos=IMITATION)
     stall_seconds: float = _opt(60.0, "a node that takes no env step for this long while it has "
                                 "work is reported as hung (its id, layout and last step) and "
                                 "stopped; the run ends and can be resumed", lo=0, lo_open=True)
@@ -278,9 +281,19 @@ class Log:
     progress: bool = _opt(True, "show a tqdm progress bar")
 
 
+@dataclass
+class Ray:
+    """The Ray cluster of nodes.backend=ray (collectors.ray_nodes)."""
+
+    address: str = _opt("local", "'local' (start Ray on this machine), 'auto' (the cluster "
+                        "`ray start` made) or host:port of its head", algos=IMITATION)
+    num_cpus_per_node: float = _opt(1.0, "CPUs Ray reserves for each agent node", lo=0,
+                                    lo_open=True, algos=IMITATION)
+
+
 GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
           "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore, "target": Target,
-          "onpolicy": OnPolicy, "eval": Eval, "log": Log}
+          "onpolicy": OnPolicy, "eval": Eval, "log": Log, "ray": Ray}
 
 
 @dataclass
@@ -312,6 +325,7 @@ class Config:
     onpolicy: OnPolicy = field(default_factory=OnPolicy)
     eval: Eval = field(default_factory=Eval)
     log: Log = field(default_factory=Log)
+    ray: Ray = field(default_factory=Ray)
 
     @property
     def family(self) -> str:

@@ -102,6 +102,19 @@ def test_collision_modes_end_or_continue_the_episode(mode):
         assert not (terminated or truncated)
 
 
+@pytest.mark.parametrize("mode", ["end", "ignore"])
+def test_arriving_while_touching_a_wall_fails_only_when_contacts_end_the_episode(mode,
+                                                                                 monkeypatch):
+    task = task_for(collision_ends_episode=mode == "end")
+    task.config.layout = 0
+    task.reset()
+    monkeypatch.setattr(task, "_succeeded", lambda position, glyph: True)  # at the target
+    monkeypatch.setattr(task.maze, "touching_wall", lambda: True)  # ...and touching a wall
+    _, reward, terminated, _, info = task.step(1)
+    assert info["collision"] and terminated
+    assert info["success"] == (mode == "ignore") and (reward > 0) == (mode == "ignore")
+
+
 def test_success_is_within_target_radius_of_the_object():
     task = task_for()
     task.config.layout = 0
