@@ -40,7 +40,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage, ReplayBuffer
 from torchrl.envs.transforms import Compose, Transform
 
-from collectors.filters import WriteFilter
+from collectors.filters import FILTERED_ON_NODE, WriteFilter
 from collectors.store import (STATE_FILE, DatasetLock, DatasetStateError, Ledger, LedgerStorage,
                               LedgerWriter, open_columns, read_state, write_state)
 
@@ -219,12 +219,18 @@ class ImitationBuffer(ReplayBuffer):
 
 
 def finished_runs(data, slots: int) -> torch.Tensor:
-    """Runs that end in ``data`` (its ``("next", "done")`` flags), per node slot."""
-    done = data.get(("next", "done"), None) if isinstance(data, TensorDictBase) else None
-    if done is None:
+    """Runs that end in ``data`` (its ``("next", "done")`` flags, or the run counts of rows a
+    remote node filtered), per node slot."""
+    if not isinstance(data, TensorDictBase):
         return torch.zeros(slots, dtype=torch.int64)
-    node = data.get("node_id", torch.zeros(done.shape[:data.batch_dims], dtype=torch.int64))
+    done, counted = data.get(("next", "done"), None), data.get((FILTERED_ON_NODE, "runs"), None)
+    if done is None and counted is None:
+        return torch.zeros(slots, dtype=torch.int64)
+    shape = (done if counted is None else counted).shape[:data.batch_dims]
+    node = data.get("node_id", torch.zeros(shape, dtype=torch.int64))
     node = node.reshape(-1).to(torch.int64).clamp(0, slots - 1)
+    if counted is not None:
+        return torch.bincount(node, weights=counted.reshape(-1).double(), minlength=slots).long()
     return torch.bincount(node[done.reshape(node.numel(), -1).any(-1)], minlength=slots)
 
 

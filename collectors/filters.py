@@ -16,7 +16,8 @@ with -1, count on slot 0), in
 shared-memory buffers: the copies held by collector workers update the same counters, and
 ``ReplayBuffer.dumps`` saves them with the dataset. A batch that lacks the filter's key (such as
 the zero-filled start-up batch of multi-process collectors) passes unfiltered and uncounted,
-with a one-time warning; ``strict=True`` raises instead.
+with a one-time warning; ``strict=True`` raises instead. Rows with a :data:`FILTERED_ON_NODE`
+entry were filtered where they were collected (Ray nodes): they are counted and kept.
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ from tensordict import TensorDictBase
 from torchrl.envs.transforms import Transform
 
 from collectors.schedules import DEFAULT_MAX_NODES, policy_entropy
+
+#: Entry of rows a remote node already filtered (collectors.ray_nodes): ``"seen"``, the states
+#: each row stands for, and ``"runs"``, the runs it ends (the first kept row of a reply carries
+#: the reply's counts, the others 0). The filter counts them and keeps the rows as they are.
+FILTERED_ON_NODE = "on_node"
 
 
 class WriteFilter(Transform):
@@ -90,6 +96,11 @@ class WriteFilter(Transform):
         if tensordict.batch_dims == 0:
             tensordict = tensordict.unsqueeze(0)
         tensordict = tensordict.reshape(-1)
+        if FILTERED_ON_NODE in tensordict.keys():  # a remote node kept these: count them
+            seen = tensordict.get((FILTERED_ON_NODE, "seen")).reshape(-1).to(torch.int64)
+            tensordict = tensordict.exclude(FILTERED_ON_NODE)
+            self._count(tensordict, torch.ones(tensordict.shape, dtype=torch.bool), seen)
+            return tensordict
         if tensordict.numel() == 0 or not self._has_inputs(tensordict):
             return tensordict
         keep = self.keep_mask(tensordict).reshape(-1).to(torch.bool)
@@ -100,7 +111,10 @@ class WriteFilter(Transform):
             return None
         return tensordict[keep]
 
-    def _count(self, tensordict: TensorDictBase, keep: torch.Tensor) -> None:
+    def _count(self, tensordict: TensorDictBase, keep: torch.Tensor,
+               seen: torch.Tensor | None = None) -> None:
+        """Count the rows seen (``seen``: how many states each row stands for; default one)
+        and those kept, on their nodes' slots."""
         node = tensordict.get("node_id", None)
         node = (torch.zeros_like(keep, dtype=torch.int64) if node is None
                 else node.reshape(-1).to(torch.int64).clamp_min(0))  # -1 (unknown) -> slot 0
@@ -108,7 +122,7 @@ class WriteFilter(Transform):
             raise ValueError(f"node_id {int(node.max())} is outside the {self.seen.numel()} "
                              "counter slots; build the filter with a larger max_nodes.")
         # In place, so copies of this filter in worker processes update the shared counters.
-        self.seen.index_add_(0, node, torch.ones_like(node))
+        self.seen.index_add_(0, node, torch.ones_like(node) if seen is None else seen)
         self.kept.index_add_(0, node, keep.to(torch.int64))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

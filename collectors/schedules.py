@@ -39,6 +39,9 @@ class Schedule:
 
     #: Short name used by :func:`make_schedule` and in logs.
     name = "schedule"
+    #: Where the nodes count their runs instead of :attr:`runs` (nodes on other machines share
+    #: no memory: :class:`collectors.ray_nodes.RemoteRuns`); ``None``: the shared tensor.
+    counter = None
 
     def __init__(self, max_nodes: int = DEFAULT_MAX_NODES):
         if int(max_nodes) < 1:
@@ -59,10 +62,16 @@ class Schedule:
 
     def start_run(self, node: int = 0) -> tuple[int, float]:
         """Begin a run on ``node``: return ``(t, value(t))`` and count the run."""
-        node = self._check_node(node)
-        t = int(self.runs[node])
-        self.runs[node] = t + 1
+        t, _ = self._count_run(self._check_node(node))
         return t, float(self.value(t))
+
+    def _count_run(self, node: int) -> tuple[int, int]:
+        """Count a run starting on ``node``: (runs ``node`` had started, runs all had)."""
+        if self.counter is not None:
+            return self.counter.count(node)
+        own, total = int(self.runs[node]), int(self.runs.sum())
+        self.runs[node] = own + 1
+        return own, total
 
     def expert_mask(self, value: float, probs: torch.Tensor,
                     generator: torch.Generator | None = None) -> torch.Tensor:
@@ -128,9 +137,8 @@ class MinDaggerSchedule(Schedule):
         """Begin a run on ``node``: ``(t, α)`` with ``t`` as ``pass_runs`` defines it."""
         if self.pass_runs is None:
             return super().start_run(node)
-        node = self._check_node(node)
-        t = int(self.runs.sum()) // int(self.pass_runs)
-        self.runs[node] += 1
+        _, total = self._count_run(self._check_node(node))
+        t = total // int(self.pass_runs)
         return t, float(self.value(t))
 
 

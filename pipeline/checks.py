@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 
 from pipeline.errors import ConfigError
@@ -198,11 +199,31 @@ def available_cpus() -> int:
 
 
 def _check_nodes(config) -> None:
+    if config.family == "imitation" and config.nodes.backend == "ray":
+        return _check_ray(config)
     cpus = available_cpus()
     limit = min(MAX_NODES, NODES_PER_CPU * cpus)
     if config.nodes.count > limit:
         _fail("nodes.count", config.nodes.count, f"this machine has {cpus} CPUs and each node "
               f"is a process rendering its own world; use at most {limit}")
+
+
+def _check_ray(config) -> None:
+    """Ray nodes: the package installed, a cluster address, no more nodes than the schedule's
+    counters hold; the reproducible mode takes its turns in this process."""
+    import importlib.util
+
+    if config.deterministic:
+        _fail("nodes.backend", "ray", "deterministic=true runs the nodes in this process: use "
+              "nodes.backend=local")
+    if importlib.util.find_spec("ray") is None:
+        _fail("nodes.backend", "ray", "Ray is not installed: pip install -e '.[ray]'")
+    address = config.ray.address
+    if address not in ("local", "auto") and not re.fullmatch(r"(ray://)?[\w.-]+:\d+", address):
+        _fail("ray.address", address, "use local, auto or host:port of the head (ray start "
+              "--head prints it)")
+    if config.nodes.count > MAX_NODES:
+        _fail("nodes.count", config.nodes.count, f"the schedule counts at most {MAX_NODES} nodes")
 
 
 def _check_family(config) -> None:

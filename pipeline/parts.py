@@ -160,12 +160,19 @@ def test_textures(cfg) -> str:
 
 # -- agent nodes ------------------------------------------------------------------------------
 def agent_nodes(cfg, policy, dataset, seed: int):
-    """The imitation nodes writing into ``dataset``: free-running worker processes, or with
-    ``deterministic=true`` the same nodes taking turns in this process."""
+    """The imitation nodes writing into ``dataset``: free-running worker processes, with
+    ``nodes.backend=ray`` Ray actors anywhere on a cluster, or with ``deterministic=true`` the
+    same nodes taking turns in this process."""
     from collectors import AgentNodes
     from collectors.sync_nodes import SyncAgentNodes
 
     common = (world_factory(cfg), policy, dataset)
+    if cfg.nodes.backend == "ray":
+        from collectors.ray_nodes import RayAgentNodes
+
+        return RayAgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed,
+                             address=cfg.ray.address, num_cpus_per_node=cfg.ray.num_cpus_per_node,
+                             worker_nice=cfg.nodes.nice)
     if cfg.deterministic:
         return SyncAgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed,
                               updates_per_turn=cfg.nodes.updates_per_turn)

@@ -1,0 +1,105 @@
+"""Agent nodes on Ray (``nodes.backend=ray``): TorchRL RayCollector workers on a local Ray
+instance the tests start once, the dataset with its write filter where the learner is.
+Serial: Ray's agents need the CPUs to come up in time."""
+
+import time
+
+import pytest
+import torch
+
+from collectors import AgentNodeError, make_dataset
+from collectors.dataset import dataset_runs, stored_bytes_per_state
+from pipeline import parts
+from pipeline.checks import observed_size
+from pipeline.config import make_config
+from pipeline.errors import ConfigError
+
+ray = pytest.importorskip("ray")
+TINY = {"image_size": "16,32", "time_limit": "2", "nodes.backend": "ray"}
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    from collectors.ray_nodes import connect
+
+    started = connect("local")
+    yield
+    if started:
+        ray.shutdown()
+
+
+def newest_version(dataset) -> int:
+    return int(dataset[: len(dataset)]["policy_version"].max()) if len(dataset) else -1
+
+
+@pytest.mark.serial
+def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_node(tmp_path,
+                                                                                    local_ray):
+    cfg = make_config("mindagger", {**TINY, "nodes": "1"})
+    kind, options = parts.network_spec(cfg)
+    schedule, write_filter = parts.schedule_and_filter(cfg)
+    dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
+                           capacity=20_000, seed=0)
+    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(parts.build_network(kind, options))
+    nodes = parts.agent_nodes(cfg, policy, dataset, seed=0)
+    try:
+        nodes.start()
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) >= 1, timeout=120)
+        nodes.update_policy_weights_()
+        nodes.wait_until(lambda: newest_version(dataset) >= 1, timeout=60)  # weights arrived
+        nodes.check()
+        stats = nodes.stats()
+        stored = dataset_runs(dataset)[:1]
+        # every run a node stored was counted where the schedule reads (α per pass), and the
+        # learner's copy of the counters holds it
+        assert (torch.tensor(stats["runs"]) >= stored).all() and schedule.runs[0] > 0
+        assert stats["states_kept"] <= stats["states_seen"]  # per node, MinDagger's filter ran
+        assert sum(stats["states_kept"]) == len(dataset)
+        assert "pixels" not in dataset[:1]["next"].keys()  # the next frame never crossed
+        # what crossed: the stored columns of the kept states, and a small reply per run
+        assert stats["bytes_received"] <= (len(dataset) * stored_bytes_per_state(dataset)
+                                           + 4096 * int(stats["runs"][0]))
+        ray.kill(nodes.collector.remote_collectors[0])
+        start = time.monotonic()
+        with pytest.raises(AgentNodeError, match="Agent node 0 died"):
+            nodes.wait_until(lambda: False, timeout=30)
+        assert time.monotonic() - start < 10
+        size = len(dataset)
+    finally:
+        nodes.shutdown()
+    assert ray.is_initialized()  # the nodes joined the tests' Ray: they leave it running
+    again = make_dataset(tmp_path, observed_size(cfg), capacity=20_000, expected_size=size)
+    assert len(again) == size  # nothing written before the failure was lost
+
+
+@pytest.mark.serial
+def test_make_train_mindagger_on_ray_nodes_trains_and_checkpoints_their_runs(tmp_path, local_ray):
+    from pipeline.families import train
+    from pipeline.rundir import RunDir
+
+    cfg = make_config("mindagger", {
+        **TINY, "nodes": "1", "batch_size": "16", "min_size": "16", "updates_per_push": "5",
+        "learner_updates": "30", "minutes": "0", "eval.every_minutes": "10",
+        "eval.layouts": "1", "eval.video": "false", "log.progress": "false",
+        "log.every_updates": "5", "runs_dir": str(tmp_path), "run_name": "ray"})
+    run = RunDir.create(cfg)
+    row = train(run)
+    assert row["learner_updates"] == 30 and row["dataset_size"] > 0 and row["weight_pushes"] > 0
+    saved = torch.load(run.checkpoint_path, weights_only=True)
+    assert int(saved["family"]["schedule"]["runs"].sum()) == row["agent_runs"] > 0
+
+
+@pytest.mark.parametrize("overrides, problem", [
+    ({"deterministic": "true", "minutes": "0", "learner_updates": "5"},
+     "deterministic=true runs the nodes in this process"),
+    ({"ray.address": "not an address"}, "use local, auto or host:port"),
+    ({"nodes": "65"}, "the schedule counts at most 64 nodes"),
+])
+def test_bad_ray_options_are_refused_with_the_fix(overrides, problem):
+    with pytest.raises(ConfigError, match=problem):
+        make_config("mindagger", {**TINY, **overrides})
+
+
+def test_the_rl_family_has_no_ray_backend_yet():
+    with pytest.raises(ConfigError, match="nodes.backend"):
+        make_config("ppo", {"nodes.backend": "ray"})
