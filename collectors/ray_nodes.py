@@ -28,13 +28,14 @@ import os
 import pickle
 import threading
 import time
+import traceback
 
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from collectors._worker import NodeEnvFactory
-from collectors.dataset import save_dataset, write_filter_of
+from collectors.dataset import example_record, save_dataset, write_filter_of
 from collectors.filters import FILTERED_ON_NODE
 from collectors.nodes import node_seeds
 from collectors.watchdog import AgentNodeError
@@ -128,15 +129,23 @@ class NodeCollector(Collector):
 
     def next(self):
         run = super().next()
-        if run is None or self.write_path is None:
-            return run
-        run = run.reshape(-1)
-        kept = self.write_path.inv(run)
-        if kept is None:  # nothing kept: an empty batch of the stored columns
-            kept = self.write_path[0].inv(run[:0])
-        out = TensorDict({"states": kept, "seen": torch.tensor(run.numel())}, batch_size=[])
-        out.set("wire_bytes", torch.tensor(len(pickle.dumps(out, protocol=5)) + 16))
-        return out
+        return run if run is None or self.write_path is None else node_reply(run,
+                                                                             self.write_path)
+
+
+def node_reply(run, write_path) -> TensorDict:
+    """What a node sends for one run: ``{"states": the rows ``write_path`` (the dataset's
+    record + write filter) keeps, in the stored columns; "seen": the run's states;
+    "wire_bytes": the reply's pickled size}``."""
+    run = run.reshape(-1)
+    kept = write_path.inv(run)
+    if kept is None:  # nothing kept: no row of the stored columns
+        record = write_path[0]
+        kept = example_record(record.image_size, record.depth, record.target)[:0]
+    kept = kept.clone()  # its own storage: a view would pickle the whole collected batch
+    out = TensorDict({"states": kept, "seen": torch.tensor(run.numel())}, batch_size=[])
+    out.set("wire_bytes", torch.tensor(len(pickle.dumps(out, protocol=5)) + 16))
+    return out
 
 
 class RayAgentNodes:
@@ -227,7 +236,14 @@ class RayAgentNodes:
                     return
                 if self._stop.is_set():
                     return
-                self._store(node, batch)
+                try:
+                    self._store(node, batch)
+                except Exception as err:  # the learner's side: reported, never a silent stop
+                    self._failure = AgentNodeError(node, f"sent a run the dataset refused "
+                                                   f"({type(err).__name__}: {err})", None,
+                                                   traceback.format_exc())
+                    log.error("%s", self._failure)
+                    return
                 if self._paused.is_set():
                     idle.append(node)
                 else:

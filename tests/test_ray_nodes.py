@@ -89,6 +89,29 @@ def test_make_train_mindagger_on_ray_nodes_trains_and_checkpoints_their_runs(tmp
     assert int(saved["family"]["schedule"]["runs"].sum()) == row["agent_runs"] > 0
 
 
+@pytest.mark.parametrize("disagree", [[True, False, True], [False, False, False]])
+def test_a_node_sends_its_kept_states_in_the_stored_columns_and_what_it_saw(tmp_path,
+                                                                            disagree):
+    from tensordict import TensorDict
+
+    from collectors import DisagreementFilter
+    from collectors.dataset import example_record
+    from collectors.ray_nodes import node_reply
+
+    dataset = make_dataset(tmp_path, (8, 8), write_filter=DisagreementFilter(), capacity=50)
+    run = example_record((8, 8)).expand(3).clone()
+    run["pixels"] = torch.randint(0, 256, run["pixels"].shape, dtype=torch.uint8)
+    run.update({"learner_action": torch.tensor([1, 0, 2]), "disagree": torch.tensor(disagree),
+                "next": TensorDict({"pixels": run["pixels"].clone(),
+                                    "done": torch.tensor([[False], [False], [True]])}, [3])})
+    reply = node_reply(run, dataset.transform)
+    kept = reply["states"]
+    assert int(reply["seen"]) == 3 and kept.shape[0] == sum(disagree)
+    assert set(kept.keys(True, True)) == set(example_record((8, 8)).keys(True, True))
+    assert torch.equal(kept["pixels"], run["pixels"][torch.tensor(disagree)])
+    assert int(reply["wire_bytes"]) > kept["pixels"].numel()
+
+
 @pytest.mark.parametrize("overrides, problem", [
     ({"deterministic": "true", "minutes": "0", "learner_updates": "5"},
      "deterministic=true runs the nodes in this process"),
