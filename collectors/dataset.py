@@ -219,19 +219,15 @@ class ImitationBuffer(ReplayBuffer):
 
 
 def finished_runs(data, slots: int) -> torch.Tensor:
-    """Runs that end in ``data`` (its ``("next", "done")`` flags, or the run counts of rows a
-    remote node filtered), per node slot."""
-    if not isinstance(data, TensorDictBase):
+    """Runs ending in ``data`` per node slot: ``("next", "done")`` or a remote node's counts."""
+    get = data.get if isinstance(data, TensorDictBase) else (lambda key, default: None)
+    counted, done = get((FILTERED_ON_NODE, "runs"), None), get(("next", "done"), None)
+    if counted is None and done is None:
         return torch.zeros(slots, dtype=torch.int64)
-    done, counted = data.get(("next", "done"), None), data.get((FILTERED_ON_NODE, "runs"), None)
-    if done is None and counted is None:
-        return torch.zeros(slots, dtype=torch.int64)
-    shape = (done if counted is None else counted).shape[:data.batch_dims]
-    node = data.get("node_id", torch.zeros(shape, dtype=torch.int64))
-    node = node.reshape(-1).to(torch.int64).clamp(0, slots - 1)
-    if counted is not None:
-        return torch.bincount(node, weights=counted.reshape(-1).double(), minlength=slots).long()
-    return torch.bincount(node[done.reshape(node.numel(), -1).any(-1)], minlength=slots)
+    rows = data.numel()
+    per_row = counted.reshape(-1) if counted is not None else done.reshape(rows, -1).any(-1)
+    node = data.get("node_id", torch.zeros(rows)).reshape(-1).to(torch.int64).clamp(0, slots - 1)
+    return torch.bincount(node, weights=per_row.double(), minlength=slots).long()
 
 
 def make_dataset(root: str | Path, image_size: tuple[int, int], *,

@@ -37,7 +37,7 @@ from torchrl.collectors import Collector
 from collectors._worker import NodeEnvFactory
 from collectors.dataset import example_record, save_dataset, write_filter_of
 from collectors.filters import FILTERED_ON_NODE
-from collectors.nodes import node_seeds
+from collectors.nodes import AgentNodes, node_seeds
 from collectors.watchdog import AgentNodeError
 
 log = logging.getLogger(__name__)
@@ -317,20 +317,8 @@ class RayAgentNodes:
     def policy_version(self) -> int:
         return self._version
 
-    def wait_until(self, condition, timeout: float, interval: float = 0.05) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            self.check()
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"Condition not met within {timeout} s: {self.stats()}.")
-            time.sleep(interval)
-        self.check()
-
-    def wait(self) -> None:
-        self.check()
-        if self._closed:
-            raise RuntimeError("the nodes were shut down before the dataset could be sampled")
-        time.sleep(0.1)
+    wait_until = AgentNodes.wait_until  # the same waits as local nodes (they call check)
+    wait = AgentNodes.wait
 
     def check(self, learner_updates: int | None = None) -> None:
         """Raise a node's failure (:class:`AgentNodeError`); refresh the run counters."""
