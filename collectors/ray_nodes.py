@@ -26,62 +26,18 @@ import contextlib
 import logging
 import os
 import pickle
-import threading
 import time
-import traceback
 
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
-from collectors._worker import NodeEnvFactory
 from collectors.dataset import example_record, save_dataset, write_filter_of
 from collectors.filters import FILTERED_ON_NODE
-from collectors.nodes import AgentNodes, node_seeds
-from collectors.watchdog import AgentNodeError
+from collectors.nodes import AgentNodes
+from collectors.ray_cluster import RayNodeSet, connect, node_environment, ray_module  # noqa: F401
 
 log = logging.getLogger(__name__)
-def ray_module():
-    try:
-        import ray
-    except ImportError as err:
-        raise ImportError("nodes.backend=ray needs Ray: pip install -e '.[ray]'") from err
-    return ray
-
-
-def connect(address: str = "local") -> bool:
-    """Join the Ray cluster at ``address`` ('auto', 'host:port') or start one on this machine
-    ('local'); True if this call started or joined it (so it should shut it down)."""
-    ray = ray_module()
-    if ray.is_initialized():
-        return False
-    kwargs = {"include_dashboard": False, "log_to_driver": False}
-    if address != "local":
-        ray.init(address=address, **kwargs)
-        return True
-    for attempt in (1, 2):
-        try:
-            ray.init(num_cpus=os.cpu_count() or 1, **kwargs)
-            return True
-        except Exception as err:  # on a loaded machine Ray's raylet can give up on its agents
-            ray.shutdown()  # within 15 s (ray-project/ray#65983); a second start usually works
-            if attempt == 2:
-                raise RuntimeError(f"Ray did not start on this machine ({err}); its logs are "
-                                   "in /tmp/ray/session_latest/logs") from err
-            log.warning("Ray did not start (%s); trying once more", err)
-
-
-def node_environment() -> dict:
-    """The variables a node's actor starts with: the renderer of this process (``MUJOCO_GL``)
-    and the thread caps of local nodes (llvmpipe draws in the node's own thread, torch uses
-    one), unless the user set them."""
-    from collectors._worker import GL_THREAD_VARIABLES
-
-    out = {name: "0" if name == "LP_NUM_THREADS" else "1" for name in GL_THREAD_VARIABLES}
-    out.update({k: v for k, v in os.environ.items() if k in GL_THREAD_VARIABLES})
-    out["MUJOCO_GL"] = os.environ.get("MUJOCO_GL", "egl")
-    return out
-
 
 class RunCounter:
     """The runs each node has started (a Ray actor: one for all nodes)."""
@@ -127,6 +83,15 @@ class NodeCollector(Collector):
         super().__init__(*args, **kwargs)
         self.write_path = write_path
 
+    def ray_node(self) -> dict:
+        """Where this actor runs: its Ray node id, host name and process id."""
+        import socket
+
+        import ray
+
+        return {"node_id": ray.get_runtime_context().get_node_id(),
+                "host": socket.gethostname(), "pid": os.getpid()}
+
     def next(self):
         run = super().next()
         return run if run is None or self.write_path is None else node_reply(run,
@@ -148,108 +113,56 @@ def node_reply(run, write_path) -> TensorDict:
     return out
 
 
-class RayAgentNodes:
-    """N agent nodes as TorchRL ``RayCollector`` workers; the interface of
-    :class:`~collectors.nodes.AgentNodes` (start, weight push, check, stats, state, shutdown).
+class RayAgentNodes(RayNodeSet):
+    """N imitation agent nodes as TorchRL ``RayCollector`` workers writing into ``dataset`` (at
+    the learner); the interface of :class:`~collectors.nodes.AgentNodes` (start, weight push,
+    check, stats, state, shutdown).
 
     Args:
         env_factory, policy, dataset, num_nodes, seed, frames_per_batch, max_steps_per_run:
             as for :class:`~collectors.nodes.AgentNodes`.
-        address: the Ray cluster ('local': start one here; 'auto'; 'host:port').
-        num_cpus_per_node: CPUs Ray reserves for each node's actor.
+        address, num_cpus_per_node, restart, shutdown_timeout, stall_seconds: see
+            :class:`~collectors.ray_cluster.RayNodeSet`.
         worker_nice: the niceness each node's actor sets itself to (``nodes.nice``; Ray starts
             workers at 15, which starves them beside any other work).
-        shutdown_timeout: bound on :meth:`shutdown` in seconds.
     """
+
+    collector_class = NodeCollector
 
     def __init__(self, env_factory, policy, dataset, *, num_nodes: int = 2, seed: int = 0,
                  address: str = "local", num_cpus_per_node: float = 1.0,
                  frames_per_batch: int = 32, max_steps_per_run: int | None = None,
-                 worker_nice: int = 5, shutdown_timeout: float = 10.0):
+                 worker_nice: int = 5, restart: bool = False, shutdown_timeout: float = 10.0,
+                 stall_seconds: float = 60.0):
         ray = ray_module()
-        self.niceness = int(worker_nice)
-        self.policy, self.dataset, self.num_nodes = policy, dataset, int(num_nodes)
-        self.seeds = node_seeds(seed, self.num_nodes)
-        self.shutdown_timeout = shutdown_timeout
-        self._owns_ray = connect(address)
-        self._failure: AgentNodeError | None = None
-        self._closed = self._started = False
-        self._version, self._refreshed = 0, 0.0
-        self._runs_in, self._layout = [0] * self.num_nodes, [None] * self.num_nodes
-        self._pending = [[0, 0] for _ in range(self.num_nodes)]  # seen, runs not yet counted
-        self.bytes_received = 0
-        schedule = policy.schedule
+        self.dataset, self._refreshed = dataset, 0.0
+        self._runs_in, self._layout = [0] * num_nodes, [None] * num_nodes
+        self._pending = [[0, 0] for _ in range(num_nodes)]  # seen, runs not yet counted
+        self.bytes_received, self._odd_reply_seen = 0, False
+        owns_ray = connect(address)  # the counter's actor needs the cluster first
         self.counter = ray.remote(num_cpus=0)(RunCounter).remote(
-            schedule.runs[: self.num_nodes].tolist())
-        schedule.counter = RemoteRuns(self.counter)  # the copies the nodes get count there
+            policy.schedule.runs[:num_nodes].tolist())
+        super().__init__(env_factory, policy, num_nodes=num_nodes, seed=seed, address=address,
+                         num_cpus_per_node=num_cpus_per_node, restart=restart,
+                         shutdown_timeout=shutdown_timeout, frames_per_batch=frames_per_batch,
+                         stall_seconds=stall_seconds,
+                         max_steps_per_run=max_steps_per_run, collector_kwargs={
+                             "trajs_per_batch": 1, "traj_format": "cat",
+                             "track_policy_version": True, "write_path": dataset.transform,
+                             "niceness": worker_nice})
+        self._owns_ray = owns_ray or self._owns_ray
+
+    @contextlib.contextmanager
+    def _pickling(self):
+        """The nodes' copies of the schedule count their runs in the :class:`RunCounter`."""
+        schedule = self.policy.schedule
+        schedule.counter = RemoteRuns(self.counter)
         try:
-            self.collector = self._make_collector(env_factory, frames_per_batch,
-                                                  max_steps_per_run, num_cpus_per_node)
+            yield
         finally:
             schedule.counter = None  # the learner's copy reads the actor (refresh_runs)
-        self._stop, self._paused = threading.Event(), threading.Event()
-        self._drain = threading.Thread(target=self._write_runs, name="ray-node-drain",
-                                       daemon=True)
 
-    def _make_collector(self, env_factory, frames_per_batch, max_steps_per_run, cpus):
-        from torchrl.collectors.distributed import RayCollector
-
-        return RayCollector(
-            [NodeEnvFactory(env_factory, i, s) for i, s in enumerate(self.seeds)], self.policy,
-            collector_class=NodeCollector, frames_per_batch=frames_per_batch, total_frames=2 ** 62,
-            max_frames_per_traj=max_steps_per_run, sync=False,
-            num_collectors=self.num_nodes,
-            remote_configs={"num_cpus": cpus, "num_gpus": 0, "memory": 2 * 1024 ** 3,
-                            "runtime_env": {"env_vars": node_environment()}},
-            collector_kwargs={"trajs_per_batch": 1, "traj_format": "cat",
-                              "track_policy_version": True,
-                              "write_path": self.dataset.transform, "niceness": self.niceness})
-
-    # -- running --------------------------------------------------------------------------
-    def start(self) -> RayAgentNodes:
-        self.check()
-        self._started = True
-        self._drain.start()
-        return self
-
-    def _write_runs(self) -> None:
-        """Ask every node for its next run; extend the dataset with each as it comes."""
-        import ray
-
-        actors = self.collector.remote_collectors
-        pending = {actor.next.remote(): node for node, actor in enumerate(actors)}
-        idle: list[int] = []
-        while not self._stop.is_set():
-            while idle and not self._paused.is_set():
-                node = idle.pop()
-                pending[actors[node].next.remote()] = node
-            if not pending:
-                time.sleep(0.05)
-                continue
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-            for ref in ready:
-                node = pending.pop(ref)
-                try:
-                    batch = ray.get(ref)
-                except Exception as err:  # RayTaskError (it raised) or RayActorError (it died)
-                    self._fail(node, err)
-                    return
-                if self._stop.is_set():
-                    return
-                try:
-                    self._store(node, batch)
-                except Exception as err:  # the learner's side: reported, never a silent stop
-                    self._failure = AgentNodeError(node, f"sent a run the dataset refused "
-                                                   f"({type(err).__name__}: {err})", None,
-                                                   traceback.format_exc())
-                    log.error("%s", self._failure)
-                    return
-                if self._paused.is_set():
-                    idle.append(node)
-                else:
-                    pending[actors[node].next.remote()] = node
-
-    def _store(self, node: int, reply) -> None:
+    def _take(self, node: int, reply) -> None:
         """Write one run's kept states; their first row carries the states the node saw and
         the runs it finished since its last stored state (runs that kept none included)."""
         self._pending[node][0] += int(reply["seen"])
@@ -257,7 +170,12 @@ class RayAgentNodes:
         self.bytes_received += int(reply["wire_bytes"])
         self._runs_in[node] += 1
         states = reply["states"]
-        if not states.numel():
+        rows = int(states["layout_id"].reshape(-1).shape[0]) if states.batch_dims == 1 else 0
+        if not rows:
+            if states.batch_dims != 1 and not self._odd_reply_seen:
+                self._odd_reply_seen = True  # once: which shape a node sent, for a report
+                log.warning("node %d sent a run whose kept states have batch %s (counted, "
+                            "nothing stored): %s", node, tuple(states.batch_size), states)
             return
         self._layout[node] = int(states["layout_id"][-1])
         counts = torch.zeros(states.shape[0], 2, dtype=torch.int64)
@@ -266,6 +184,11 @@ class RayAgentNodes:
         states.set(FILTERED_ON_NODE, TensorDict({"seen": counts[:, 0], "runs": counts[:, 1]},
                                                 batch_size=states.shape))
         self.dataset.extend(states)
+
+    def _status(self, node: int) -> dict | None:
+        return None if not self._runs_in[node] else {
+            "layout_id": self._layout[node], "seed": self.seeds[node],
+            "episode": self._runs_in[node]}  # the run after the last one it sent
 
     def _commit_pending(self) -> None:
         """Count the states seen and runs finished that left nothing to store (their node
@@ -283,47 +206,12 @@ class RayAgentNodes:
                 runs, (0, slots - self.num_nodes)))
             self.dataset.save_state()
 
-    def _fail(self, node: int, err: Exception) -> None:
-        import ray
-
-        reason = ("died (its Ray actor is gone)" if isinstance(err, ray.exceptions.RayActorError)
-                  else f"raised {type(err).__name__}")
-        status = None if not self._runs_in[node] else {
-            "layout_id": self._layout[node], "seed": self.seeds[node],
-            "episode": self._runs_in[node]}  # the run after the last one it sent
-        self._failure = AgentNodeError(node, reason, status, str(err))
-        log.error("%s", self._failure)
-
-    @contextlib.contextmanager
-    def pause(self):
-        """Within the block no node starts a new run (the runs under way still arrive)."""
-        self._paused.set()
-        try:
-            yield
-        finally:
-            self._paused.clear()
-
-    def update_policy_weights_(self, weights=None) -> None:
-        """Push the learner's weights to every node (their next run acts with them)."""
-        self.check()
-        self.collector.update_policy_weights_(weights)
-        self._version += 1
-
-    @property
-    def collecting(self) -> bool:
-        return not self._closed
-
-    @property
-    def policy_version(self) -> int:
-        return self._version
-
     wait_until = AgentNodes.wait_until  # the same waits as local nodes (they call check)
     wait = AgentNodes.wait
 
     def check(self, learner_updates: int | None = None) -> None:
         """Raise a node's failure (:class:`AgentNodeError`); refresh the run counters."""
-        if self._failure is not None:
-            raise self._failure
+        super().check()
         if not self._closed and time.monotonic() - self._refreshed > 0.5:
             self.refresh_runs()
 
@@ -343,7 +231,7 @@ class RayAgentNodes:
             "states_kept": None if write_filter is None else write_filter.kept[:n].tolist(),
             "runs": self.policy.schedule.runs[:n].tolist(),
             "dataset_size": len(self.dataset), "policy_version": self.policy_version,
-            "bytes_received": self.bytes_received}
+            "bytes_received": self.bytes_received, "restarts": list(self.restarts)}
 
     # -- checkpoint -----------------------------------------------------------------------
     def state_dict(self) -> dict:
@@ -370,14 +258,7 @@ class RayAgentNodes:
             self.refresh_runs()
         except Exception:  # the counter's actor is gone with its cluster: keep the last copy
             pass
-        self._closed = True
-        self._stop.set()
-        if self._drain.is_alive():
-            self._drain.join(self.shutdown_timeout)
-        try:
-            self.collector.shutdown(timeout=self.shutdown_timeout)
-        except Exception as err:
-            log.warning("shutting the Ray nodes down: %s", err)
+        self._stop_nodes()
         ray.kill(self.counter)
         self._commit_pending()
         if save:
@@ -385,11 +266,4 @@ class RayAgentNodes:
                 save_dataset(self.dataset)
             except ValueError:
                 pass
-        if self._owns_ray:
-            ray.shutdown()
-
-    def __enter__(self) -> RayAgentNodes:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
+        self._leave()

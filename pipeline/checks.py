@@ -199,8 +199,11 @@ def available_cpus() -> int:
 
 
 def _check_nodes(config) -> None:
-    if config.family == "imitation" and config.nodes.backend == "ray":
+    if config.nodes.backend == "ray":
         return _check_ray(config)
+    if config.nodes.restart:
+        _fail("nodes.restart", "true", "it replaces dead Ray actors: add nodes.backend=ray (a "
+              "local node that dies stops the run, which make train RESUME=<run> resumes)")
     cpus = available_cpus()
     limit = min(MAX_NODES, NODES_PER_CPU * cpus)
     if config.nodes.count > limit:
@@ -223,7 +226,8 @@ def _check_ray(config) -> None:
         _fail("ray.address", address, "use local, auto or host:port of the head (ray start "
               "--head prints it)")
     if config.nodes.count > MAX_NODES:
-        _fail("nodes.count", config.nodes.count, f"the schedule counts at most {MAX_NODES} nodes")
+        _fail("nodes.count", config.nodes.count, f"the schedule and write-filter counters hold "
+              f"at most {MAX_NODES} nodes")
 
 
 def _check_family(config) -> None:

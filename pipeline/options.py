@@ -111,7 +111,11 @@ class Nodes:
                              algos=IMITATION)
     backend: str = _opt("local", "where the nodes run: 'local' (worker processes of this machine) "
                         "or 'ray' (TorchRL RayCollector workers on a Ray cluster; ray.* options)",
-                        choices=("local", "ray"), algos=IMITATION)
+                        choices=("local", "ray"))
+    restart: bool = _opt(False, "nodes.backend=ray: a node whose Ray actor died (killed, out of "
+                         "memory, its machine lost) is replaced by a new one with a new env "
+                         "seed and the run goes on (at most 5 times per node); without it the "
+                         "run stops with the node's error")
     stall_seconds: float = _opt(60.0, "a node that takes no env step for this long while it has "
                                 "work is reported as hung (its id, layout and last step) and "
                                 "stopped; the run ends and can be resumed", lo=0, lo_open=True)
@@ -286,9 +290,9 @@ class Ray:
     """The Ray cluster of nodes.backend=ray (collectors.ray_nodes)."""
 
     address: str = _opt("local", "'local' (start Ray on this machine), 'auto' (the cluster "
-                        "`ray start` made) or host:port of its head", algos=IMITATION)
+                        "`ray start` made) or host:port of its head")
     num_cpus_per_node: float = _opt(1.0, "CPUs Ray reserves for each agent node", lo=0,
-                                    lo_open=True, algos=IMITATION)
+                                    lo_open=True)
 
 
 GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
@@ -353,7 +357,8 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video",
              "eval.nice", "eval.epsilon",
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
-             "optim.nonfinite", "replay.disk_check")
+             "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
+             "ray.num_cpus_per_node")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",

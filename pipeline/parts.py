@@ -170,9 +170,7 @@ def agent_nodes(cfg, policy, dataset, seed: int):
     if cfg.nodes.backend == "ray":
         from collectors.ray_nodes import RayAgentNodes
 
-        return RayAgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed,
-                             address=cfg.ray.address, num_cpus_per_node=cfg.ray.num_cpus_per_node,
-                             worker_nice=cfg.nodes.nice)
+        return RayAgentNodes(*common, seed=seed, **ray_options(cfg))
     if cfg.deterministic:
         return SyncAgentNodes(*common, num_nodes=cfg.nodes.count, seed=seed,
                               updates_per_turn=cfg.nodes.updates_per_turn)
@@ -180,12 +178,25 @@ def agent_nodes(cfg, policy, dataset, seed: int):
                       stall_seconds=cfg.nodes.stall_seconds)
 
 
+def ray_options(cfg) -> dict:
+    """The Ray nodes' keyword arguments that ``ray.*`` and ``nodes.*`` set."""
+    return {"address": cfg.ray.address, "num_cpus_per_node": cfg.ray.num_cpus_per_node,
+            "restart": cfg.nodes.restart, "stall_seconds": cfg.nodes.stall_seconds,
+            "num_nodes": cfg.nodes.count, "worker_nice": cfg.nodes.nice}
+
+
 def rl_nodes(cfg, policy, seed: int, run_dir):
-    """The reinforcement-learning nodes (batches back to the learner), free-running or, with
-    ``deterministic=true``, taking turns in this process."""
+    """The reinforcement-learning nodes (batches back to the learner): free-running worker
+    processes, with ``nodes.backend=ray`` Ray actors anywhere on a cluster, or with
+    ``deterministic=true`` taking turns in this process."""
     from collectors.rl_nodes import RLNodes
     from collectors.sync_nodes import SyncRLNodes
 
+    if cfg.nodes.backend == "ray":
+        from collectors.ray_rl_nodes import RayRLNodes
+
+        return RayRLNodes(world_factory(cfg), policy, seed=seed, **ray_options(cfg),
+                          frames_per_batch=cfg.nodes.frames_per_batch)
     options = {"num_nodes": cfg.nodes.count, "seed": seed, "run_dir": run_dir,
                "frames_per_batch": cfg.nodes.frames_per_batch}
     if cfg.deterministic:

@@ -2,8 +2,10 @@
 instance the tests start once, the dataset with its write filter where the learner is.
 Serial: Ray's agents need the CPUs to come up in time."""
 
+import contextlib
 import time
 
+import numpy as np
 import pytest
 import torch
 
@@ -28,8 +30,11 @@ def local_ray():
         ray.shutdown()
 
 
-def newest_version(dataset) -> int:
-    return int(dataset[: len(dataset)]["policy_version"].max()) if len(dataset) else -1
+def newest_version(dataset, node: int | None = None) -> int:
+    rows = dataset[: len(dataset)]
+    versions = rows["policy_version"] if node is None else rows["policy_version"][
+        rows["node_id"] == node]
+    return int(versions.max()) if versions.numel() else -1
 
 
 @pytest.mark.serial
@@ -72,6 +77,86 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
     assert len(again) == size  # nothing written before the failure was lost
 
 
+def imitation_nodes(tmp_path, **options):
+    cfg = make_config("mindagger", {**TINY, "nodes": "2", **options})
+    kind, opts = parts.network_spec(cfg)
+    schedule, write_filter = parts.schedule_and_filter(cfg)
+    dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
+                           capacity=20_000, seed=0)
+    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(parts.build_network(kind, opts))
+    return cfg, dataset, parts.agent_nodes(cfg, policy, dataset, seed=0)
+
+
+@pytest.mark.serial
+def test_with_restart_a_killed_node_is_replaced_and_no_finished_run_is_lost(tmp_path,
+                                                                            local_ray):
+    cfg, dataset, nodes = imitation_nodes(tmp_path, **{"nodes.restart": "true"})
+    try:
+        nodes.start()
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) >= 1, timeout=120)
+        before = dataset_runs(dataset).clone()
+        size, seed = len(dataset), nodes.seeds[0]
+        ray.kill(nodes.collector.remote_collectors[0])
+        # the replacement's runs arrive, with weights pushed after it came (a new gloo group)
+        nodes.wait_until(lambda: nodes.restarts[0] == 1, timeout=10)
+        nodes.update_policy_weights_()
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) >= int(before[0]) + 1
+                         and newest_version(dataset, node=0) >= 1, timeout=120)
+        nodes.check()  # no failure was kept
+        assert nodes.seeds[0] != seed and nodes.stats()["restarts"] == [1, 0]
+        assert len(dataset) >= size and (dataset_runs(dataset)[:2] >= before[:2]).all()
+    finally:
+        nodes.shutdown()
+
+
+@pytest.mark.serial
+def test_a_hung_node_is_found_by_its_silence_and_replaced(tmp_path, local_ray):
+    import os
+    import signal
+
+    cfg, dataset, nodes = imitation_nodes(tmp_path, **{"nodes.restart": "true",
+                                                       "nodes.stall_seconds": "4"})
+    pid = None
+    try:
+        nodes.start()
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) >= 1, timeout=120)
+        pid = ray.get(nodes.collector.remote_collectors[0].ray_node.remote())["pid"]
+        os.kill(pid, signal.SIGSTOP)  # alive to Ray, silent to the learner
+        start = time.monotonic()
+        nodes.wait_until(lambda: nodes.restarts[0] == 1, timeout=30)
+        assert time.monotonic() - start < 4 + 10
+        runs = int(dataset_runs(dataset)[0])
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) > runs, timeout=60)
+    finally:
+        nodes.shutdown()
+        if pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.serial
+def test_dqn_trains_on_ray_nodes_with_their_weights_and_lag(tmp_path, local_ray):
+    from pipeline.families import train
+    from pipeline.rundir import RunDir
+
+    cfg = make_config("dqn", {
+        "nodes.backend": "ray", "nodes": "2", "image_size": "24,32", "frames_per_batch": "16",
+        "time_limit": "3", "eval.episodes": "2", "replay.capacity": "2000",
+        "replay.min_size": "32", "batch_size": "16", "learner_updates": "20", "minutes": "0",
+        "eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
+        "log.every_updates": "5", "runs_dir": str(tmp_path), "run_name": "dqn-ray"})
+    from pipeline.reporting.figures import read_metrics
+
+    run = RunDir.create(cfg)
+    row = train(run)
+    assert row["learner_updates"] == 20 and row["weight_pushes"] > 0
+    lags = read_metrics(run.metrics_csv)["policy_lag_max"]
+    lags = lags[np.isfinite(lags)]
+    # every step carries the push count of the weights that acted: never newer than the
+    # learner's, and the nodes acted with pushed weights (else the lag would grow unbounded)
+    assert lags.size and (lags >= 0).all() and lags.min() < row["weight_pushes"]
+
+
 @pytest.mark.serial
 def test_make_train_mindagger_on_ray_nodes_trains_and_checkpoints_their_runs(tmp_path, local_ray):
     from pipeline.families import train
@@ -87,6 +172,10 @@ def test_make_train_mindagger_on_ray_nodes_trains_and_checkpoints_their_runs(tmp
     assert row["learner_updates"] == 30 and row["dataset_size"] > 0 and row["weight_pushes"] > 0
     saved = torch.load(run.checkpoint_path, weights_only=True)
     assert int(saved["family"]["schedule"]["runs"].sum()) == row["agent_runs"] > 0
+    # resumed, the nodes' run counters go on from the checkpoint's (α reads them)
+    again = train(RunDir.resume(run.path, {"learner_updates": "40"}))
+    assert again["learner_updates"] == 40 and again["agent_runs"] >= row["agent_runs"]
+    assert again["dataset_size"] >= row["dataset_size"]
 
 
 @pytest.mark.parametrize("disagree", [[True, False, True], [False, False, False]])
@@ -116,13 +205,9 @@ def test_a_node_sends_its_kept_states_in_the_stored_columns_and_what_it_saw(tmp_
     ({"deterministic": "true", "minutes": "0", "learner_updates": "5"},
      "deterministic=true runs the nodes in this process"),
     ({"ray.address": "not an address"}, "use local, auto or host:port"),
-    ({"nodes": "65"}, "the schedule counts at most 64 nodes"),
+    ({"nodes": "65"}, "counters hold at most 64 nodes"),
+    ({"nodes.backend": "local", "nodes.restart": "true"}, "add nodes.backend=ray"),
 ])
 def test_bad_ray_options_are_refused_with_the_fix(overrides, problem):
     with pytest.raises(ConfigError, match=problem):
         make_config("mindagger", {**TINY, **overrides})
-
-
-def test_the_rl_family_has_no_ray_backend_yet():
-    with pytest.raises(ConfigError, match="nodes.backend"):
-        make_config("ppo", {"nodes.backend": "ray"})

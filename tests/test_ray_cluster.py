@@ -1,0 +1,49 @@
+"""Agent nodes on a Ray cluster of two raylets simulated on this machine
+(``ray.cluster_utils.Cluster``): the learner and its dataset on the head, every node's actor on
+the second raylet, runs and weights crossing between them. Serial: two raylets need the CPUs
+to come up in time."""
+
+import pytest
+
+from collectors.dataset import dataset_runs
+
+ray = pytest.importorskip("ray")
+cluster_utils = pytest.importorskip("ray.cluster_utils")
+
+
+@pytest.fixture
+def two_raylets():
+    if ray.is_initialized():
+        ray.shutdown()
+    # the head (the learner's machine) offers no CPU to actors, the second raylet two
+    cluster = cluster_utils.Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 0, "include_dashboard": False})
+    worker = cluster.add_node(num_cpus=2)
+    cluster.wait_for_nodes()
+    yield cluster, worker
+    if ray.is_initialized():
+        ray.shutdown()
+    cluster.shutdown()
+
+
+@pytest.mark.serial
+def test_nodes_on_the_second_raylet_fill_the_dataset_on_the_first(tmp_path, two_raylets):
+    from test_ray_nodes import imitation_nodes, newest_version
+
+    cluster, worker = two_raylets
+    cfg, dataset, nodes = imitation_nodes(tmp_path, **{"ray.address": cluster.address})
+    try:
+        nodes.start()
+        head = ray.get_runtime_context().get_node_id()  # this process: learner and dataset
+        where = ray.get([a.ray_node.remote() for a in nodes.collector.remote_collectors])
+        assert head == cluster.head_node.node_id
+        assert {w["node_id"] for w in where} == {worker.node_id}
+        nodes.wait_until(lambda: (dataset_runs(dataset)[:2] >= 1).all(), timeout=120)
+        nodes.update_policy_weights_()  # weights cross to the second raylet (gloo over TCP)
+        nodes.wait_until(lambda: newest_version(dataset) >= 1, timeout=60)
+        stats = nodes.stats()
+        assert sum(stats["states_kept"]) == len(dataset) > 0
+        assert stats["bytes_received"] > 0
+    finally:
+        nodes.shutdown()
+    assert not ray.is_initialized()  # it joined the cluster, so it left it
