@@ -4,18 +4,15 @@ asks each node for its next batch and hands each reply to the family (:meth:`Ray
 weight pushes that never block the learner, and the replacement of a node that died
 (``nodes.restart=true``).
 
-**Weights.** TorchRL's Ray weight sync (``RayWeightSyncScheme``) sends a push as a Ray call on
-each node's actor plus a gloo transfer; the actor runs it after the batch it is collecting (an
-actor runs one call at a time, and a node's env renders on the actor's own thread, so the
-push cannot run beside it). :meth:`RayNodeSet.update_policy_weights_` therefore only takes a
-copy of the weights; a pusher thread sends the newest copy as soon as the previous push has
-landed everywhere. A node starts each batch with the newest weights that reached it (seed
-000's nodes pull the weights at the start of each run); the learner never waits for a node.
+**Weights** go through TorchRL's Ray weight sync without blocking the learner
+(:class:`~collectors.ray_weights.WeightPusher`): a node starts each batch with the newest
+weights that reached it, as seed 000's nodes pull the weights at the start of each run.
 
 **A node that dies** (its Ray actor is gone: killed, out of memory, its machine lost) is seen
 by the collecting thread as soon as Ray fails the node's pending call (well within 10 s when
-its raylet notices the process exit; an unreachable machine takes Ray's health check,
-about 30 s by default). Without ``restart`` the error is kept and raised by :meth:`check` as
+its raylet notices the process exit). A node that sends nothing for ``stall_seconds`` (hung,
+or its machine unreachable, which Ray's own health check takes longer to call) counts as
+dead. Without ``restart`` the error is kept and raised by :meth:`check` as
 an :class:`~collectors.watchdog.AgentNodeError` naming the node, with Ray's traceback. With it
 the node gets a new actor with the current weights and a new env seed (``seed + restarts x
 RESEED``), the weight sync is rebuilt over the new set of actors (a new gloo group: the old
@@ -36,6 +33,7 @@ from tensordict import TensorDict
 
 from collectors._worker import NodeEnvFactory
 from collectors.nodes import node_seeds
+from collectors.ray_weights import WeightPusher
 from collectors.watchdog import AgentNodeError
 
 log = logging.getLogger(__name__)
@@ -47,6 +45,10 @@ MAX_RESTARTS = 5
 #: Seconds a node's first batch may take beyond ``stall_seconds``: Ray starts its actor, which
 #: builds its env (about 20 s on a loaded 2-core machine).
 STARTUP_SECONDS = 120.0
+#: Calls for a batch queued on each node. With 2 a node starts its next batch while its last
+#: crosses, but the bench measured no gain (105 states/s in two runs against 112.5 with 1), and
+#: a push lands one batch later; so 1.
+IN_FLIGHT = 1
 
 
 def ray_module():
@@ -125,7 +127,6 @@ class RayNodeSet:
         self._owns_ray = connect(address)
         self._failure: AgentNodeError | None = None
         self._closed = self._started = False
-        self._version = 0
         self._remote_config = {"num_cpus": num_cpus_per_node, "num_gpus": 0,
                                "memory": 2 * 1024 ** 3,
                                "runtime_env": {"env_vars": node_environment()}}
@@ -139,10 +140,9 @@ class RayNodeSet:
                 num_collectors=self.num_nodes, remote_configs=self._remote_config,
                 collector_kwargs=collector_kwargs)
         self._stop, self._paused = threading.Event(), threading.Event()
-        self._push_wanted, self._push_lock = threading.Event(), threading.Lock()
-        self._weights, self._rewire = None, False
+        self.pusher = WeightPusher(self.collector, self._stop)
+        self._in_flight: dict = {}  # the calls queued on the nodes (see _serve)
         self._drain = threading.Thread(target=self._serve, name="ray-nodes", daemon=True)
-        self._pusher = threading.Thread(target=self._push, name="ray-weights", daemon=True)
 
     def _pickling(self):
         """A context in which the policy is pickled for a node (the family may swap parts)."""
@@ -164,23 +164,26 @@ class RayNodeSet:
         if not self._started:
             self._started = True
             self._drain.start()
-            self._pusher.start()
+            self.pusher.thread.start()
         return self
 
     def _serve(self) -> None:
-        """Ask every node for its next batch; hand each to :meth:`_take` as it comes."""
+        """Keep :data:`IN_FLIGHT` calls for a batch queued on every node; hand each reply to
+        :meth:`_take` as it comes."""
         import ray
 
         actors = self.collector.remote_collectors
-        pending: dict = {}  # the call under way -> (node, when it may be called stalled)
+        pending = self._in_flight  # the call under way -> [node, its actor, stall clock start]
         fresh = set(range(self.num_nodes))  # nodes whose actor has not sent yet
 
         def ask(node: int) -> None:
             grace = STARTUP_SECONDS if node in fresh else 0.0  # Ray starts it, it builds its env
-            pending[actors[node].next.remote()] = (node, time.monotonic() + grace)
+            actor = actors[node]
+            pending[actor.next.remote()] = [node, actor, time.monotonic() + grace]
 
         for node in range(self.num_nodes):
-            ask(node)
+            for _ in range(IN_FLIGHT):
+                ask(node)
         idle: list[int] = []
         while not self._stop.is_set():
             while idle and not self._holding():
@@ -192,16 +195,23 @@ class RayNodeSet:
             if not ready and not self._stalled(pending):
                 return
             for ref in ready:
-                node, _ = pending.pop(ref)
+                node, actor, _ = pending.pop(ref)
                 try:
                     reply = ray.get(ref)
                 except Exception as err:  # RayTaskError (it raised) or RayActorError (it died)
+                    if actor is not actors[node]:
+                        continue  # a dead actor's other call: it was replaced already
                     if self._stop.is_set() or not self._lost(node, err):
                         return
+                    self._forget(pending, actor)
                     fresh.add(node)
-                    ask(node)  # its replacement
+                    for _ in range(IN_FLIGHT):
+                        ask(node)  # its replacement
                     continue
                 fresh.discard(node)
+                for entry in pending.values():  # its next call starts now: so does its clock
+                    if entry[1] is actor:
+                        entry[2] = max(entry[2], time.monotonic())
                 if self._stop.is_set():
                     return
                 try:
@@ -217,13 +227,19 @@ class RayNodeSet:
                 else:
                     ask(node)
 
+    @staticmethod
+    def _forget(pending: dict, actor) -> None:
+        """Drop the calls queued on a dead actor."""
+        for ref in [r for r, entry in pending.items() if entry[1] is actor]:
+            del pending[ref]
+
     def _stalled(self, pending: dict) -> bool:
         """A node that sent nothing for ``stall_seconds`` is hung or unreachable: with
         ``restart`` its actor is killed (and so replaced); else the failure is kept (False)."""
         import ray
 
         now = time.monotonic()
-        for node, asked in pending.values():
+        for node, _, asked in list(pending.values()):
             if now - asked < self.stall_seconds:
                 continue
             if self.restart and self.restarts[node] < MAX_RESTARTS:
@@ -251,10 +267,8 @@ class RayNodeSet:
         if died and self.restart and self.restarts[node] < MAX_RESTARTS:
             self.seeds[node] += RESEED
             self.collector.remote_collectors[node] = self._spawn(node)
-            with self._push_lock:  # the next push goes to the new set of actors
-                self._rewire = True
-                self.restarts[node] += 1
-            self._push_wanted.set()
+            self.pusher.rewire()  # first: a push made once the restart shows goes to it
+            self.restarts[node] += 1
             log.warning("Agent node %d %s; replaced (restart %d), env seed %d: %s", node, reason,
                         self.restarts[node], self.seeds[node], err)
             return True
@@ -274,14 +288,18 @@ class RayNodeSet:
                 remote, env_maker=NodeEnvFactory(self.env_factory, node, self.seeds[node]),
                 policy=self.policy, other_params=kwargs)
 
-    def pause(self):
-        """Within the block no node starts a new batch (the ones under way still arrive)."""
+    def pause(self, timeout: float = 60.0):
+        """Within the block no node collects: no new call is queued, and entering waits (up
+        to ``timeout`` s) until the calls queued have arrived."""
         import contextlib
 
         @contextlib.contextmanager
         def paused():
             self._paused.set()
             try:
+                end = time.monotonic() + timeout
+                while self._in_flight and time.monotonic() < end and self._failure is None:
+                    time.sleep(0.05)
                 yield
             finally:
                 self._paused.clear()
@@ -294,62 +312,7 @@ class RayNodeSet:
         self.check()
         if weights is None:
             weights = TensorDict.from_module(self.collector.policy).data.clone()
-        with self._push_lock:
-            self._version += 1
-            self._weights = (weights, self._version)
-        self._push_wanted.set()
-
-    def _push(self) -> None:
-        """The pusher thread: rebuild the weight sync after a replacement, send the newest."""
-        while not self._stop.is_set():
-            if not self._push_wanted.wait(0.5):
-                continue
-            self._push_wanted.clear()
-            with self._push_lock:
-                weights, rewire = self._weights, self._rewire
-                self._weights, self._rewire = None, False
-            try:
-                if rewire:
-                    self._rebuild_weight_sync()
-                if weights is not None:
-                    self._send(*weights)
-            except Exception as err:  # a node died under it: the collecting thread sees it
-                if self._stop.is_set():
-                    return
-                log.warning("a weight push failed (%s: %s); it is sent again to the nodes "
-                            "then alive", type(err).__name__, err)
-                with self._push_lock:  # unless newer weights came meanwhile
-                    self._weights = self._weights or weights
-                time.sleep(1.0)
-
-    def _send(self, weights, version: int) -> None:
-        """One push; the nodes stamp what they collect with ``version`` (the learner's count of
-        pushes, so a push that a newer one overtook leaves no gap in the lag)."""
-        scheme = (self.collector._weight_sync_schemes or {}).get("policy")
-        if hasattr(scheme, "_set_model_version"):
-            scheme._set_model_version(version)
-        self.collector.update_policy_weights_(weights)
-
-    def _rebuild_weight_sync(self) -> None:
-        """A new ``RayWeightSyncScheme`` over the current actors (a new gloo group)."""
-        import ray
-        from torchrl.weight_update import RayWeightSyncScheme
-
-        collector = self.collector
-        old = (collector._weight_sync_schemes or {}).get("policy")
-        scheme = RayWeightSyncScheme()
-        actors = list(collector.remote_collectors)
-        scheme.init_on_sender(model_id="policy", remote_collectors=actors,
-                              model=collector.policy, context=collector)
-        ray.get([a.register_scheme_receiver.remote({"policy": scheme}, synchronize_weights=False)
-                 for a in actors])
-        collector._weight_sync_schemes = {"policy": scheme}
-        collector._weight_sync_initialized = False  # the next push connects the new group
-        if old is not None:
-            try:
-                old.shutdown()
-            except Exception as err:
-                log.debug("closing the old weight sync: %s", err)
+        self.pusher.push(weights)
 
     @property
     def collecting(self) -> bool:
@@ -357,7 +320,7 @@ class RayNodeSet:
 
     @property
     def policy_version(self) -> int:
-        return self._version
+        return self.pusher.version
 
     def check(self, learner_updates: int | None = None) -> None:
         """Raise a node's failure (:class:`AgentNodeError`)."""
@@ -371,8 +334,8 @@ class RayNodeSet:
             return False
         self._closed = True
         self._stop.set()
-        self._push_wanted.set()
-        for thread in (self._drain, self._pusher):
+        self.pusher.wake()
+        for thread in (self._drain, self.pusher.thread):
             if thread.is_alive():
                 thread.join(self.shutdown_timeout)
         try:
