@@ -238,8 +238,11 @@ class RayNodeSet:
         ``restart`` its actor is killed (and so replaced); else the failure is kept (False)."""
         import ray
 
+        if self.pusher.connecting:  # the nodes wait in the weight sync's rendezvous
+            return True
         now = time.monotonic()
         for node, _, asked in list(pending.values()):
+            asked = max(asked, self.pusher.connected_at)
             if now - asked < self.stall_seconds:
                 continue
             if self.restart and self.restarts[node] < MAX_RESTARTS:

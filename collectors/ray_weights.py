@@ -34,6 +34,9 @@ class WeightPusher:
         self._wanted, self._lock = threading.Event(), threading.Lock()
         self._weights, self._rewire = None, False
         self.version = 0  # pushes the learner made
+        # while the weight sync connects, the nodes wait for each other in its rendezvous (and
+        # send nothing): the stall clock stops then (see RayNodeSet._stalled)
+        self.connecting, self.connected_at = False, 0.0
         self.thread = threading.Thread(target=self._run, name="ray-weights", daemon=True)
 
     def push(self, weights) -> None:
@@ -60,6 +63,8 @@ class WeightPusher:
             with self._lock:
                 weights, rewire = self._weights, self._rewire
                 self._weights, self._rewire = None, False
+            syncing = rewire or not getattr(self.collector, "_weight_sync_initialized", True)
+            self.connecting = syncing
             try:
                 if rewire:
                     self._rebuild()
@@ -74,6 +79,9 @@ class WeightPusher:
                     self._weights = self._weights or weights
                 self._wanted.set()
                 time.sleep(1.0)
+            finally:
+                if syncing:
+                    self.connecting, self.connected_at = False, time.monotonic()
 
     def _send(self, weights, version: int) -> None:
         """One push; the nodes stamp what they collect with ``version``."""

@@ -88,12 +88,17 @@ def imitation_nodes(tmp_path, **options):
 
 
 @pytest.mark.serial
-def test_with_restart_a_killed_node_is_replaced_and_no_finished_run_is_lost(tmp_path,
-                                                                            local_ray):
-    cfg, dataset, nodes = imitation_nodes(tmp_path, **{"nodes.restart": "true"})
+def test_with_restart_a_killed_or_hung_node_is_replaced_and_no_finished_run_is_lost(tmp_path,
+                                                                                    local_ray):
+    import os
+    import signal
+
+    cfg, dataset, nodes = imitation_nodes(tmp_path, **{"nodes.restart": "true",
+                                                       "nodes.stall_seconds": "4"})
+    pid = None
     try:
         nodes.start()
-        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) >= 1, timeout=120)
+        nodes.wait_until(lambda: (dataset_runs(dataset)[:2] >= 1).all(), timeout=120)
         before = dataset_runs(dataset).clone()
         size, seed = len(dataset), nodes.seeds[0]
         ray.kill(nodes.collector.remote_collectors[0])
@@ -105,28 +110,13 @@ def test_with_restart_a_killed_node_is_replaced_and_no_finished_run_is_lost(tmp_
         nodes.check()  # no failure was kept
         assert nodes.seeds[0] != seed and nodes.stats()["restarts"] == [1, 0]
         assert len(dataset) >= size and (dataset_runs(dataset)[:2] >= before[:2]).all()
-    finally:
-        nodes.shutdown()
-
-
-@pytest.mark.serial
-def test_a_hung_node_is_found_by_its_silence_and_replaced(tmp_path, local_ray):
-    import os
-    import signal
-
-    cfg, dataset, nodes = imitation_nodes(tmp_path, **{"nodes.restart": "true",
-                                                       "nodes.stall_seconds": "4"})
-    pid = None
-    try:
-        nodes.start()
-        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) >= 1, timeout=120)
-        pid = ray.get(nodes.collector.remote_collectors[0].ray_node.remote())["pid"]
-        os.kill(pid, signal.SIGSTOP)  # alive to Ray, silent to the learner
-        start = time.monotonic()
-        nodes.wait_until(lambda: nodes.restarts[0] == 1, timeout=30)
+        # node 1 stopped: alive to Ray, silent to the learner, replaced after stall_seconds
+        pid = ray.get(nodes.collector.remote_collectors[1].ray_node.remote())["pid"]
+        os.kill(pid, signal.SIGSTOP)
+        start, runs = time.monotonic(), int(dataset_runs(dataset)[1])
+        nodes.wait_until(lambda: nodes.restarts[1] == 1, timeout=30)
         assert time.monotonic() - start < 4 + 10
-        runs = int(dataset_runs(dataset)[0])
-        nodes.wait_until(lambda: int(dataset_runs(dataset)[0]) > runs, timeout=60)
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[1]) > runs, timeout=60)
     finally:
         nodes.shutdown()
         if pid is not None:
