@@ -224,14 +224,9 @@ class RayAgentNodes(RayNodeSet):
         self._refreshed = time.monotonic()
 
     def stats(self) -> dict:
-        write_filter = write_filter_of(self.dataset)
-        n = self.num_nodes
-        return {
-            "states_seen": None if write_filter is None else write_filter.seen[:n].tolist(),
-            "states_kept": None if write_filter is None else write_filter.kept[:n].tolist(),
-            "runs": self.policy.schedule.runs[:n].tolist(),
-            "dataset_size": len(self.dataset), "policy_version": self.policy_version,
-            "bytes_received": self.bytes_received, "restarts": list(self.restarts)}
+        """Local nodes' stats, and the bytes received and restarts per node."""
+        return {**AgentNodes.stats(self), "bytes_received": self.bytes_received,
+                "restarts": list(self.restarts)}
 
     # -- checkpoint -----------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -5,10 +5,9 @@ One place builds each part, so the agent nodes, the evaluation process and
 same TensorDict policy module:
 
 * :class:`WorldFactory` — picklable ``envs.make_env`` factory (+ the family's transforms);
-* :func:`build_network` / :func:`network_spec` — the learner's network from plain options
-  (what ``policy.pt`` stores to rebuild it);
+* :func:`build_network` / :func:`network_spec` — the network from what ``policy.pt`` stores;
 * :class:`PolicyFactory` — the acting policy of the nodes (``role="nodes"``) or of the
-  evaluation (``role="eval"``: the learner alone drives, greedily where the family is greedy).
+  evaluation (``role="eval"``: the learner alone drives, greedily where the family is).
 """
 
 from __future__ import annotations
@@ -160,9 +159,8 @@ def test_textures(cfg) -> str:
 
 # -- agent nodes ------------------------------------------------------------------------------
 def agent_nodes(cfg, policy, dataset, seed: int):
-    """The imitation nodes writing into ``dataset``: free-running worker processes, with
-    ``nodes.backend=ray`` Ray actors anywhere on a cluster, or with ``deterministic=true`` the
-    same nodes taking turns in this process."""
+    """The imitation nodes writing into ``dataset``: worker processes, Ray actors
+    (``nodes.backend=ray``), or taking turns in this process (``deterministic=true``)."""
     from collectors import AgentNodes
     from collectors.sync_nodes import SyncAgentNodes
 
@@ -186,19 +184,16 @@ def ray_options(cfg) -> dict:
 
 
 def rl_nodes(cfg, policy, seed: int, run_dir):
-    """The reinforcement-learning nodes (batches back to the learner): free-running worker
-    processes, with ``nodes.backend=ray`` Ray actors anywhere on a cluster, or with
-    ``deterministic=true`` taking turns in this process."""
+    """The RL nodes (batches back to the learner), of the same three kinds as agent_nodes."""
     from collectors.rl_nodes import RLNodes
     from collectors.sync_nodes import SyncRLNodes
 
+    batch = {"seed": seed, "frames_per_batch": cfg.nodes.frames_per_batch}
     if cfg.nodes.backend == "ray":
         from collectors.ray_rl_nodes import RayRLNodes
 
-        return RayRLNodes(world_factory(cfg), policy, seed=seed, **ray_options(cfg),
-                          frames_per_batch=cfg.nodes.frames_per_batch)
-    options = {"num_nodes": cfg.nodes.count, "seed": seed, "run_dir": run_dir,
-               "frames_per_batch": cfg.nodes.frames_per_batch}
+        return RayRLNodes(world_factory(cfg), policy, **batch, **ray_options(cfg))
+    options = {"num_nodes": cfg.nodes.count, "run_dir": run_dir, **batch}
     if cfg.deterministic:
         return SyncRLNodes(world_factory(cfg), policy, **options)
     return RLNodes(world_factory(cfg), policy, worker_nice=cfg.nodes.nice,
