@@ -204,6 +204,9 @@ def _check_nodes(config) -> None:
     if config.nodes.restart:
         _fail("nodes.restart", "true", "it replaces dead Ray actors: add nodes.backend=ray (a "
               "local node that dies stops the run, which make train RESUME=<run> resumes)")
+    if config.ray.num_gpus_learner:
+        _fail("ray.num_gpus_learner", config.ray.num_gpus_learner, "it reserves GPUs in a Ray "
+              "cluster: add nodes.backend=ray, or use device=cuda with local nodes")
     cpus = available_cpus()
     limit = min(MAX_NODES, NODES_PER_CPU * cpus)
     if config.nodes.count > limit:
@@ -228,6 +231,25 @@ def _check_ray(config) -> None:
     if config.nodes.count > MAX_NODES:
         _fail("nodes.count", config.nodes.count, f"the schedule and write-filter counters hold "
               f"at most {MAX_NODES} nodes")
+    _check_learner_gpus(config)
+
+
+def _check_learner_gpus(config) -> None:
+    """``ray.num_gpus_learner``: the learner trains on one of the GPUs it reserves, so they
+    must be visible to this process and the device not forced to the CPU."""
+    count = config.ray.num_gpus_learner
+    if not count:
+        return
+    if config.device == "cpu":
+        _fail("ray.num_gpus_learner", count, "the learner would reserve GPUs it does not use "
+              "with device=cpu: set device=auto (or cuda), or ray.num_gpus_learner=0")
+    import torch
+
+    visible = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    if visible < count:
+        _fail("ray.num_gpus_learner", count, f"this process (the learner) sees {visible} CUDA "
+              "device(s); run it on a machine with that many GPUs, or lower the count (0: the "
+              "learner trains on the CPU)")
 
 
 def _check_family(config) -> None:

@@ -43,6 +43,21 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def learner_device(cfg) -> tuple[torch.device, object]:
+    """The learner's device and, with ``ray.num_gpus_learner``, the Ray reservation of its
+    GPUs (collectors.ray_learner.LearnerGpus; it trains on the first)."""
+    count = cfg.ray.num_gpus_learner if cfg.nodes.backend == "ray" else 0
+    if not count:
+        return resolve_device(cfg.device), None
+    from collectors.ray_cluster import connect
+    from collectors.ray_learner import LearnerGpus
+
+    owns = connect(cfg.ray.address)
+    gpus = LearnerGpus(count)
+    gpus.owns_ray = owns
+    return torch.device("cuda", gpus.devices[0]), gpus
+
+
 class RunningMeans:
     """Means of scalars since the last :meth:`take` (what a row or a log line reports)."""
 
@@ -72,7 +87,7 @@ class Harness:
         cfg = self.config
         torch.manual_seed(cfg.seed)
         torch.set_num_threads(cfg.optim.threads)
-        self.device = resolve_device(cfg.device)
+        self.device, self._gpus = learner_device(cfg)
         if cfg.deterministic:  # CPU kernels are; cuDNN must be told
             torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
         self.counters = {"learner_updates": 0, "wall_seconds": 0.0, "evaluations": 0,
@@ -211,6 +226,7 @@ class Harness:
                     self._final_evaluation()
             finally:
                 nodes.shutdown()
+                self._release_gpus()
                 if self._evaluator is not None:
                     self._evaluator.close()
                 try:
@@ -220,6 +236,14 @@ class Harness:
                         self.checkpoint()
                 finally:
                     self._close_logger()
+
+    def _release_gpus(self) -> None:
+        if self._gpus is not None:
+            self._gpus.release()
+            if self._gpus.owns_ray:  # the nodes joined the Ray this reservation started
+                import ray
+
+                ray.shutdown()
 
     def step(self, train: dict | None = None) -> None:
         """Once per loop iteration: log, collect finished evaluations, start a due one."""

@@ -293,6 +293,9 @@ class Ray:
                         "`ray start` made) or host:port of its head")
     num_cpus_per_node: float = _opt(1.0, "CPUs Ray reserves for each agent node", lo=0,
                                     lo_open=True)
+    num_gpus_learner: int = _opt(0, "GPUs the learner reserves in the cluster on its own "
+                                 "machine (it trains on the first; the nodes reserve none)",
+                                 lo=0)
 
 
 GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
@@ -358,7 +361,7 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "eval.nice", "eval.epsilon",
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
              "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
-             "ray.num_cpus_per_node")
+             "ray.num_cpus_per_node", "ray.num_gpus_learner")
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",

@@ -15,10 +15,11 @@ cluster_utils = pytest.importorskip("ray.cluster_utils")
 def two_raylets():
     if ray.is_initialized():
         ray.shutdown()
-    # the head (the learner's machine) offers no CPU to actors, the second raylet two
+    # the head (the learner's machine) offers no CPU to actors, the second raylet two; the
+    # GPUs are Ray's resource counts only (none is used)
     cluster = cluster_utils.Cluster(initialize_head=True, head_node_args={
-        "num_cpus": 0, "include_dashboard": False})
-    worker = cluster.add_node(num_cpus=2)
+        "num_cpus": 0, "num_gpus": 1, "include_dashboard": False})
+    worker = cluster.add_node(num_cpus=2, num_gpus=2)
     cluster.wait_for_nodes()
     yield cluster, worker
     if ray.is_initialized():
@@ -44,6 +45,19 @@ def test_nodes_on_the_second_raylet_fill_the_dataset_on_the_first(tmp_path, two_
         stats = nodes.stats()
         assert sum(stats["states_kept"]) == len(dataset) > 0
         assert stats["bytes_received"] > 0
+        learner_gpus_are_reserved_on_the_head(head)
     finally:
         nodes.shutdown()
     assert not ray.is_initialized()  # it joined the cluster, so it left it
+
+
+def learner_gpus_are_reserved_on_the_head(head):
+    """ray.num_gpus_learner: the reservation lands on the learner's raylet, and asking for more
+    than that raylet has is an error naming the option, though the cluster has them elsewhere."""
+    from collectors.ray_learner import LearnerGpus
+
+    gpus = LearnerGpus(1, timeout=30)
+    assert ray.get(gpus.actor.node.remote()) == head and gpus.devices == [int(gpus.granted[0])]
+    gpus.release()
+    with pytest.raises(RuntimeError, match=r"ray.num_gpus_learner=2: the learner's Ray node"):
+        LearnerGpus(2, timeout=3)

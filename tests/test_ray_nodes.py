@@ -197,6 +197,9 @@ def test_a_node_sends_its_kept_states_in_the_stored_columns_and_what_it_saw(tmp_
     ({"ray.address": "not an address"}, "use local, auto or host:port"),
     ({"nodes": "65"}, "counters hold at most 64 nodes"),
     ({"nodes.backend": "local", "nodes.restart": "true"}, "add nodes.backend=ray"),
+    ({"nodes.backend": "local", "ray.num_gpus_learner": "1"}, "add nodes.backend=ray"),
+    ({"ray.num_gpus_learner": "1", "device": "cpu"}, "reserve GPUs it does not use"),
+    ({"ray.num_gpus_learner": "64"}, r"sees \d+ CUDA device\(s\)"),
 ])
 def test_bad_ray_options_are_refused_with_the_fix(overrides, problem):
     with pytest.raises(ConfigError, match=problem):
