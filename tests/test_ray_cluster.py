@@ -1,10 +1,13 @@
 """Agent nodes on a Ray cluster of two raylets simulated on this machine
 (``ray.cluster_utils.Cluster``): the learner and its dataset on the head, every node's actor on
-the second raylet, runs and weights crossing between them. Serial: two raylets need the CPUs
-to come up in time."""
+the second raylet, runs and weights crossing between them, and that raylet lost at the end.
+Serial: two raylets need the CPUs to come up in time."""
+
+import time
 
 import pytest
 
+from collectors import AgentNodeError
 from collectors.dataset import dataset_runs
 
 ray = pytest.importorskip("ray")
@@ -46,6 +49,15 @@ def test_nodes_on_the_second_raylet_fill_the_dataset_on_the_first(tmp_path, two_
         assert sum(stats["states_kept"]) == len(dataset) > 0
         assert stats["bytes_received"] > 0
         learner_gpus_are_reserved_on_the_head(head)
+        # the nodes' machine is lost: reported within 10 s, naming a node; the run counters
+        # live on the learner's machine and survive it
+        cluster.remove_node(worker, allow_graceful=False)
+        start = time.monotonic()
+        with pytest.raises(AgentNodeError, match=r"Agent node \d died"):
+            nodes.wait_until(lambda: False, timeout=30)
+        assert time.monotonic() - start < 10
+        nodes.refresh_runs()
+        assert (nodes.policy.schedule.runs[:2] >= 1).all()
     finally:
         nodes.shutdown()
     assert not ray.is_initialized()  # it joined the cluster, so it left it
