@@ -114,8 +114,11 @@ def test_with_restart_a_killed_or_hung_node_is_replaced_and_no_finished_run_is_l
         pid = ray.get(nodes.collector.remote_collectors[1].ray_node.remote())["pid"]
         os.kill(pid, signal.SIGSTOP)
         start, runs = time.monotonic(), int(dataset_runs(dataset)[1])
-        nodes.wait_until(lambda: nodes.restarts[1] == 1, timeout=30)
-        assert time.monotonic() - start < 4 + 10
+        # found after stall_seconds=4; the count shows once the new actor has started and the
+        # weight sync has met again (24 s once on a loaded 2-core machine), well before the
+        # default stall_seconds of 60 would have fired
+        nodes.wait_until(lambda: nodes.restarts[1] == 1, timeout=60)
+        assert time.monotonic() - start < 4 + 40
         nodes.wait_until(lambda: int(dataset_runs(dataset)[1]) > runs, timeout=60)
     finally:
         nodes.shutdown()
