@@ -45,6 +45,9 @@ MAX_RESTARTS = 5
 #: Seconds a node's first batch may take beyond ``stall_seconds``: Ray starts its actor, which
 #: builds its env (about 20 s on a loaded 2-core machine).
 STARTUP_SECONDS = 120.0
+#: How often the collecting thread looks at the nodes' stall clocks (a node that replies
+#: often must not keep it from seeing one that went silent).
+STALL_CHECK_SECONDS = 0.5
 #: Calls for a batch queued on each node. With 2 a node starts its next batch while its last
 #: crosses, but the bench measured no gain (105 states/s in two runs against 112.5 with 1), and
 #: a push lands one batch later; so 1.
@@ -185,15 +188,18 @@ class RayNodeSet:
             for _ in range(IN_FLIGHT):
                 ask(node)
         idle: list[int] = []
+        checked = time.monotonic()
         while not self._stop.is_set():
             while idle and not self._holding():
                 ask(idle.pop())
             if not pending:
                 time.sleep(0.05)
                 continue
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-            if not ready and not self._stalled(pending):
-                return
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=STALL_CHECK_SECONDS)
+            if time.monotonic() - checked >= STALL_CHECK_SECONDS:  # however busy the others
+                checked = time.monotonic()
+                if not self._stalled(pending):
+                    return
             for ref in ready:
                 node, actor, _ = pending.pop(ref)
                 try:
@@ -238,9 +244,10 @@ class RayNodeSet:
         ``restart`` its actor is killed (and so replaced); else the failure is kept (False)."""
         import ray
 
-        if self.pusher.connecting:  # the nodes wait in the weight sync's rendezvous
-            return True
         now = time.monotonic()
+        if (self.pusher.connecting  # the nodes wait for each other in the sync's rendezvous,
+                and now - self.pusher.connecting_since < self.stall_seconds + STARTUP_SECONDS):
+            return True  # for one batch of each, and a new actor's start
         for node, _, asked in list(pending.values()):
             asked = max(asked, self.pusher.connected_at)
             if now - asked < self.stall_seconds:

@@ -36,7 +36,7 @@ class WeightPusher:
         self.version = 0  # pushes the learner made
         # while the weight sync connects, the nodes wait for each other in its rendezvous (and
         # send nothing): the stall clock stops then (see RayNodeSet._stalled)
-        self.connecting, self.connected_at = False, 0.0
+        self.connecting, self.connecting_since, self.connected_at = False, 0.0, 0.0
         self.thread = threading.Thread(target=self._run, name="ray-weights", daemon=True)
 
     def push(self, weights) -> None:
@@ -63,8 +63,6 @@ class WeightPusher:
             with self._lock:
                 weights, rewire = self._weights, self._rewire
                 self._weights, self._rewire = None, False
-            syncing = rewire or not getattr(self.collector, "_weight_sync_initialized", True)
-            self.connecting = syncing
             try:
                 if rewire:
                     self._rebuild()
@@ -79,15 +77,26 @@ class WeightPusher:
                     self._weights = self._weights or weights
                 self._wanted.set()
                 time.sleep(1.0)
-            finally:
-                if syncing:
-                    self.connecting, self.connected_at = False, time.monotonic()
+
+    def _connect(self) -> None:
+        """Connect the weight sync's gloo group if it is new (the first push, or the first
+        after :meth:`rewire`). Only this part makes the nodes wait for each other, so only it
+        stops the stall clock: a node that stops while a push waits for it is found as
+        usual (and its death fails the push, which is sent again)."""
+        if getattr(self.collector, "_weight_sync_initialized", True):
+            return
+        self.connecting_since, self.connecting = time.monotonic(), True
+        try:
+            self.collector._lazy_initialize_weight_sync()
+        finally:
+            self.connecting, self.connected_at = False, time.monotonic()
 
     def _send(self, weights, version: int) -> None:
         """One push; the nodes stamp what they collect with ``version``."""
         scheme = (self.collector._weight_sync_schemes or {}).get("policy")
         if hasattr(scheme, "_set_model_version"):
             scheme._set_model_version(version)
+        self._connect()  # a new group gets the version too: its first weights carry it
         self.collector.update_policy_weights_(weights)
 
     def _rebuild(self) -> None:

@@ -114,12 +114,14 @@ def test_with_restart_a_killed_or_hung_node_is_replaced_and_no_finished_run_is_l
         pid = ray.get(nodes.collector.remote_collectors[1].ray_node.remote())["pid"]
         os.kill(pid, signal.SIGSTOP)
         start, runs = time.monotonic(), int(dataset_runs(dataset)[1])
-        # found after stall_seconds=4; the count shows once the new actor has started and the
-        # weight sync has met again (24 s once on a loaded 2-core machine), well before the
-        # default stall_seconds of 60 would have fired
+        nodes.update_policy_weights_()  # a push that waits for the stopped node (version 2)
+        # found after stall_seconds=4, although a push waits for it and node 0 replies so
+        # often that the collecting thread never waits 0.5 s for a reply (it once took 50 s)
         nodes.wait_until(lambda: nodes.restarts[1] == 1, timeout=60)
-        assert time.monotonic() - start < 4 + 40
-        nodes.wait_until(lambda: int(dataset_runs(dataset)[1]) > runs, timeout=60)
+        assert time.monotonic() - start < 4 + 10
+        # the push failed on the dead actor and went again, over a new group, to its successor
+        nodes.wait_until(lambda: int(dataset_runs(dataset)[1]) > runs
+                         and newest_version(dataset, node=1) >= 2, timeout=120)
     finally:
         nodes.shutdown()
         if pid is not None:
