@@ -84,6 +84,15 @@ def connect(address: str = "local") -> bool:
             log.warning("Ray did not start (%s); trying once more", err)
 
 
+def on_this_machine():
+    """A scheduling strategy that keeps an actor on this process's raylet (the learner's
+    machine), never elsewhere: what the run keeps in it must not leave with a node's machine."""
+    ray = ray_module()
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    return NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+
+
 def node_environment() -> dict:
     """The variables a node's actor starts with: the renderer of this process (``MUJOCO_GL``)
     and the thread caps of local nodes (llvmpipe draws in the node's own thread, torch uses

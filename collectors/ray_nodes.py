@@ -35,7 +35,8 @@ from torchrl.collectors import Collector
 from collectors.dataset import example_record, save_dataset, write_filter_of
 from collectors.filters import FILTERED_ON_NODE
 from collectors.nodes import AgentNodes
-from collectors.ray_cluster import RayNodeSet, connect, node_environment, ray_module  # noqa: F401
+from collectors.ray_cluster import (RayNodeSet, connect, node_environment,  # noqa: F401
+                                    on_this_machine, ray_module)
 
 log = logging.getLogger(__name__)
 
@@ -140,12 +141,9 @@ class RayAgentNodes(RayNodeSet):
         self._pending = [[0, 0] for _ in range(num_nodes)]  # seen, runs not yet counted
         self.bytes_received, self._odd_reply_seen = 0, False
         owns_ray = connect(address)  # the counter's actor needs the cluster first
-        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
-        # on the learner's machine: a lost node machine must not take the counters with it
-        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), False)
         self.counter = ray.remote(num_cpus=0)(RunCounter).options(
-            scheduling_strategy=here).remote(policy.schedule.runs[:num_nodes].tolist())
+            scheduling_strategy=on_this_machine()).remote(
+                policy.schedule.runs[:num_nodes].tolist())
         super().__init__(env_factory, policy, num_nodes=num_nodes, seed=seed, address=address,
                          num_cpus_per_node=num_cpus_per_node, restart=restart,
                          shutdown_timeout=shutdown_timeout, frames_per_batch=frames_per_batch,

@@ -49,12 +49,9 @@ def learner_device(cfg) -> tuple[torch.device, object]:
     count = cfg.ray.num_gpus_learner if cfg.nodes.backend == "ray" else 0
     if not count:
         return resolve_device(cfg.device), None
-    from collectors.ray_cluster import connect
     from collectors.ray_learner import LearnerGpus
 
-    owns = connect(cfg.ray.address)
-    gpus = LearnerGpus(count)
-    gpus.owns_ray = owns
+    gpus = LearnerGpus(count, address=cfg.ray.address)
     return torch.device("cuda", gpus.devices[0]), gpus
 
 
@@ -239,11 +236,7 @@ class Harness:
 
     def _release_gpus(self) -> None:
         if self._gpus is not None:
-            self._gpus.release()
-            if self._gpus.owns_ray:  # the nodes joined the Ray this reservation started
-                import ray
-
-                ray.shutdown()
+            self._gpus.release()  # and leaves the Ray it started, which the nodes joined
 
     def step(self, train: dict | None = None) -> None:
         """Once per loop iteration: log, collect finished evaluations, start a due one."""

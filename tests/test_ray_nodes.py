@@ -209,3 +209,20 @@ def test_a_node_sends_its_kept_states_in_the_stored_columns_and_what_it_saw(tmp_
 def test_bad_ray_options_are_refused_with_the_fix(overrides, problem):
     with pytest.raises(ConfigError, match=problem):
         make_config("mindagger", {**TINY, **overrides})
+
+
+@pytest.mark.serial
+def test_a_refused_gpu_reservation_names_the_option_and_leaves_no_ray_behind(local_ray):
+    """LearnerGpus joins (here: starts, beside the tests' Ray) Ray itself; refused, it leaves
+    what it started."""
+    import subprocess
+    import sys
+
+    code = ("import ray\nfrom collectors.ray_learner import LearnerGpus\n"
+            "try:\n    LearnerGpus(1, timeout=5)\nexcept RuntimeError as err:\n    print(err)\n"
+            "print('ray up:', ray.is_initialized())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=180)
+    assert "ray.num_gpus_learner=1: the learner's Ray node did not grant 1" in out.stdout, \
+        out.stderr[-2000:]
+    assert "ray up: False" in out.stdout
