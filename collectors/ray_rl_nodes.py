@@ -21,7 +21,7 @@ from tensordict import TensorDictBase
 
 from collectors.ray_cluster import RayNodeSet
 from collectors.ray_nodes import NodeCollector
-from collectors.rl_nodes import POLL_SECONDS
+from collectors.rl_nodes import arriving, tally
 
 #: Batches per node that may wait at the learner before the nodes are held.
 BACKLOG_PER_NODE = 2
@@ -65,22 +65,14 @@ class RayRLNodes(RayNodeSet):
         :class:`~collectors.AgentNodeError`. With ``idle`` (seconds), ``None`` is yielded
         whenever no batch came for that long (check the budget, then go on)."""
         self.start()
-        waited = 0.0
-        while True:
-            try:
-                node, batch = self._batches.get(timeout=POLL_SECONDS)
-            except queue.Empty:
-                self.check()
-                waited += POLL_SECONDS
-                if idle is not None and waited >= idle:
-                    waited = 0.0
-                    yield None
+        for item in arriving(lambda timeout: self._batches.get(timeout=timeout), self.check,
+                             idle):
+            if item is None:
+                yield None
                 continue
-            waited = 0.0
-            self.check()
+            node, batch = item
             batch = batch.reshape(-1)
-            self.frames[node] += batch.numel()
-            self.episodes[node] += int(batch.get(("next", "done")).sum())
+            tally(self.frames, self.episodes, node, batch)
             private = [k for k in batch.keys() if isinstance(k, str) and k.startswith("_")]
             yield batch.exclude(*private) if private else batch
 

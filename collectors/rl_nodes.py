@@ -20,7 +20,7 @@ for ``stall_seconds`` is reported (:class:`~collectors.watchdog.Heartbeat`).
 from __future__ import annotations
 
 import queue
-from typing import Iterator
+from typing import Callable, Iterator
 
 import torch
 from tensordict import TensorDictBase
@@ -31,6 +31,34 @@ from collectors.nodes import AgentNodes
 
 #: Seconds between two looks at the nodes while the learner waits for a batch.
 POLL_SECONDS = 0.5
+
+
+def arriving(get: Callable[[float], object], check: Callable[[], None],
+             idle: float | None) -> Iterator[object]:
+    """What ``get(POLL_SECONDS)`` returns, as it comes (it raises ``queue.Empty`` or
+    ``TimeoutError`` when nothing came); ``check()`` raises a node's failure and runs at
+    every look. With ``idle`` (seconds), ``None`` is yielded whenever nothing came for that
+    long, so the caller can check its budget."""
+    waited = 0.0
+    while True:
+        try:
+            item = get(POLL_SECONDS)
+        except (queue.Empty, TimeoutError):
+            check()
+            waited += POLL_SECONDS
+            if idle is not None and waited >= idle:
+                waited = 0.0
+                yield None
+            continue
+        waited = 0.0
+        check()
+        yield item
+
+
+def tally(frames: list[int], episodes: list[int], node: int, batch: TensorDictBase) -> None:
+    """Count a node's batch: its steps and its finished episodes."""
+    frames[node] += batch.numel()
+    episodes[node] += int(batch.get(("next", "done")).sum())
 
 
 class EvalModePolicy(TensorDictModuleBase):
@@ -108,27 +136,26 @@ class RLNodes(AgentNodes):
         """Worker batches ``[frames_per_batch]`` as they arrive; a failed or stalled worker
         raises :class:`~collectors.AgentNodeError`. With ``idle`` (seconds), ``None`` is
         yielded whenever no batch came for that long (check the budget, then go on)."""
-        collector, waited = self.collector, 0.0
+        collector = self.collector
         for node in range(self.num_nodes):
             self._ask(node)
-        while True:
+
+        def get(timeout: float):
             try:
-                node, _, batch = collector._get_from_queue(timeout=POLL_SECONDS)
+                return collector._get_from_queue(timeout=timeout)
             except (queue.Empty, TimeoutError):
-                self.check()
-                waited += POLL_SECONDS
-                if idle is not None and waited >= idle:
-                    waited = 0.0
-                    yield None
-                continue
+                raise
             except Exception:
                 self._poll()
                 self.check()  # the worker's own traceback, if it left one
                 raise
-            waited = 0.0
-            self.check()
-            self.frames[node] += batch.numel()
-            self.episodes[node] += int(batch.get(("next", "done")).sum())
+
+        for item in arriving(get, self.check, idle):
+            if item is None:
+                yield None
+                continue
+            node, _, batch = item
+            tally(self.frames, self.episodes, node, batch)
             self._ask(node)  # its next batch is collected while the learner uses this one
             if collector._exclude_private_keys:
                 batch = batch.exclude(*[k for k in batch.keys() if k.startswith("_")])
