@@ -21,7 +21,7 @@ from tensordict import TensorDictBase
 
 from collectors.ray_cluster import RayNodeSet
 from collectors.ray_nodes import NodeCollector
-from collectors.rl_nodes import arriving, tally
+from collectors.rl_nodes import arriving, tally, without_private
 
 #: Batches per node that may wait at the learner before the nodes are held.
 BACKLOG_PER_NODE = 2
@@ -73,8 +73,7 @@ class RayRLNodes(RayNodeSet):
             node, batch = item
             batch = batch.reshape(-1)
             tally(self.frames, self.episodes, node, batch)
-            private = [k for k in batch.keys() if isinstance(k, str) and k.startswith("_")]
-            yield batch.exclude(*private) if private else batch
+            yield without_private(batch)
 
     def lag(self, batch: TensorDictBase) -> torch.Tensor:
         """Weight pushes between the weights that collected each step and the newest ones."""

@@ -61,6 +61,12 @@ def tally(frames: list[int], episodes: list[int], node: int, batch: TensorDictBa
     episodes[node] += int(batch.get(("next", "done")).sum())
 
 
+def without_private(batch: TensorDictBase) -> TensorDictBase:
+    """``batch`` without the collector's private entries (keys starting with ``_``)."""
+    private = [k for k in batch.keys() if isinstance(k, str) and k.startswith("_")]
+    return batch.exclude(*private) if private else batch
+
+
 class EvalModePolicy(TensorDictModuleBase):
     """Runs ``module`` in eval mode (batch-norm statistics, no dropout) and restores its modes.
 
@@ -157,9 +163,7 @@ class RLNodes(AgentNodes):
             node, _, batch = item
             tally(self.frames, self.episodes, node, batch)
             self._ask(node)  # its next batch is collected while the learner uses this one
-            if collector._exclude_private_keys:
-                batch = batch.exclude(*[k for k in batch.keys() if k.startswith("_")])
-            yield batch
+            yield without_private(batch) if collector._exclude_private_keys else batch
 
     def _ask(self, node: int) -> None:
         """Send ``"continue"``: node ``node`` owes a batch from its current step count on."""
