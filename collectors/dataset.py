@@ -16,6 +16,7 @@ key                           dtype/shape  meaning
 ``"depth"`` (``depth=True``)  float32 H×W  metres
 ``"target"`` (``target=True``) uint8 H×W×3 the target view of the state's episode (seed 001)
 ``"scene_id"`` (``target=True``) int64 ()  the scene of that episode (picks a siamese head)
+``"compass"`` (``compass=True``) float32 2 (cos, sin) of the heading (``net.compass``)
 ``"node_id"``                 int64 ()     agent node that saw the state
 ``"episode_id"``              int64 ()     run index on that node
 ``"layout_id"``               int64 ()     maze layout (-1 when the env has none)
@@ -52,7 +53,7 @@ VERSION_KEYS = ("policy_version", ("next", "policy_version"))
 
 
 def example_record(image_size: tuple[int, int], depth: bool = False,
-                   target: bool = False) -> TensorDict:
+                   target: bool = False, compass: bool = False) -> TensorDict:
     """One zero row of the stored schema (used to initialise the storage)."""
     h, w = _check_size(image_size)
     row = {"pixels": torch.zeros(1, h, w, 3, dtype=torch.uint8),
@@ -62,6 +63,8 @@ def example_record(image_size: tuple[int, int], depth: bool = False,
     if target:
         row.update(target=torch.zeros(1, h, w, 3, dtype=torch.uint8),
                    scene_id=torch.zeros(1, dtype=torch.int64))
+    if compass:
+        row["compass"] = torch.zeros(1, 2, dtype=torch.float32)
     for key in ID_KEYS + VERSION_KEYS:
         row[key] = torch.full((1,), -1, dtype=torch.int64)
     return TensorDict(row, batch_size=[1])
@@ -80,21 +83,24 @@ class ImitationRecord(Transform):
         target: also store ``"target"`` and ``"scene_id"`` (the target world's observation).
     """
 
-    def __init__(self, image_size: tuple[int, int], depth: bool = False, target: bool = False):
+    def __init__(self, image_size: tuple[int, int], depth: bool = False, target: bool = False,
+                 compass: bool = False):
         super().__init__(in_keys=[], out_keys=[])
         self.image_size, self.depth = _check_size(image_size), bool(depth)
-        self.target = bool(target)
+        self.target, self.compass = bool(target), bool(compass)
 
     def _inv_call(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
         if tensordict is None or self.parent is not None:
             return tensordict
         tensordict = tensordict.reshape(-1) if tensordict.batch_dims else tensordict.unsqueeze(0)
-        wanted = ("pixels", LABEL_KEY) + (("target", "scene_id") if self.target else ())
+        wanted = (("pixels", LABEL_KEY) + (("target", "scene_id") if self.target else ())
+                  + (("compass",) if self.compass else ()))
         missing_keys = [key for key in wanted if key not in tensordict.keys()]
         if missing_keys:
             raise KeyError(f"ImitationRecord: the rows have no {missing_keys} entry; write them "
                            "from an env with pixels and π_t's 'expert_action' (envs.make_env"
-                           + (", family='target'" if self.target else "") + ").")
+                           + (", family='target'" if self.target else "")
+                           + (", with the Compass transform" if self.compass else "") + ").")
         pixels = tensordict.get("pixels")
         expected = (*self.image_size, 3)
         if pixels.dtype != torch.uint8 or tuple(pixels.shape[1:]) != expected:
@@ -108,6 +114,8 @@ class ImitationRecord(Transform):
         if self.target:
             out.set("target", tensordict.get("target").to(torch.uint8))
             out.set("scene_id", tensordict.get("scene_id").reshape(-1).to(torch.int64))
+        if self.compass:
+            out.set("compass", tensordict.get("compass").reshape(-1, 2).to(torch.float32))
         missing = torch.full(tensordict.batch_size, -1, dtype=torch.int64)
         for key in ID_KEYS:
             out.set(key, tensordict.get(key, missing).reshape(-1).to(torch.int64))
@@ -232,8 +240,9 @@ def finished_runs(data, slots: int) -> torch.Tensor:
 
 def make_dataset(root: str | Path, image_size: tuple[int, int], *,
                  write_filter: WriteFilter | None = None, capacity: int = 1_000_000,
-                 depth: bool = False, target: bool = False, batch_size: int | None = None,
-                 seed: int | None = None, expected_size: int = 0) -> ImitationBuffer:
+                 depth: bool = False, target: bool = False, compass: bool = False,
+                 batch_size: int | None = None, seed: int | None = None,
+                 expected_size: int = 0) -> ImitationBuffer:
     """Create the dataset under ``root/dataset``, or reopen it if one was saved there.
 
     Args:
@@ -244,6 +253,7 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
             (sparse on disk until written). When full, the oldest states are overwritten.
         depth: also store depth maps.
         target: also store each state's target view and scene id (``family='target'``).
+        compass: also store each state's ``"compass"`` (:class:`losses.transforms.Compass`).
         batch_size: default ``sample()`` batch size (``None``: pass it to ``sample(n)``).
         seed: seed of the sampling generator (``None``: the global torch RNG).
         expected_size: states the caller knows were saved (a run's checkpoint): with no saved
@@ -260,13 +270,13 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
     """
     directory = Path(root) / "dataset"
     write_filter = write_filter if write_filter is not None else _keep_all()
-    transform = Compose(ImitationRecord(image_size, depth, target), write_filter)
+    transform = Compose(ImitationRecord(image_size, depth, target, compass), write_filter)
     generator = None if seed is None else torch.Generator().manual_seed(int(seed))
     state = read_state(directory, int(capacity))
     buffer = ImitationBuffer(directory, capacity, write_filter.seen.numel(), transform=transform,
                              batch_size=batch_size, generator=generator)
     if state is not None and (state["length"] or (directory / "storage").exists()):
-        _reopen(buffer, state, image_size, depth, capacity, target)
+        _reopen(buffer, state, image_size, depth, capacity, target, compass)
         return buffer
     if (directory / "storage" / "meta.json").exists() or expected_size:
         raise DatasetStateError(
@@ -278,15 +288,16 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
     directory.mkdir(parents=True, exist_ok=True)
     with buffer.read_write_lock:
         buffer.save_state()  # first: a crash while the columns are made leaves an empty state
-        _initialise(buffer, buffer.storage, example_record(image_size, depth, target))
+        _initialise(buffer, buffer.storage, example_record(image_size, depth, target, compass))
         buffer.save_state()
     return buffer
 
 
-def _reopen(buffer: ImitationBuffer, state: dict, image_size, depth, capacity, target) -> None:
+def _reopen(buffer: ImitationBuffer, state: dict, image_size, depth, capacity, target,
+            compass) -> None:
     directory = buffer.directory
     columns = _columns(directory)
-    _check_schema(directory, columns, image_size, depth, capacity, target)
+    _check_schema(directory, columns, image_size, depth, capacity, target, compass)
     buffer.storage._storage, buffer.storage.initialized = columns, True
     with buffer.read_write_lock:
         buffer.ledger.load(state, write_filter_of(buffer))
@@ -363,14 +374,16 @@ def _columns(directory: Path) -> TensorDict:
 
 
 def _check_schema(directory: Path, columns: TensorDict, image_size, depth, capacity,
-                  target=False) -> None:
+                  target=False, compass=False) -> None:
     h, w = _check_size(image_size)
-    have, stored_depth = tuple(columns.get("pixels").shape), "depth" in columns.keys()
-    stored_target = "target" in columns.keys()
-    if have[1:] != (h, w, 3) or stored_depth != bool(depth) or stored_target != bool(target):
-        raise ValueError(f"The dataset in {directory} stores pixels {have[1:]}, "
-                         f"depth={stored_depth} and target={stored_target}; reopen it with the "
-                         "same image_size, depth and target, or use another run directory.")
+    have = tuple(columns.get("pixels").shape)
+    stored = {key: key in columns.keys() for key in ("depth", "target", "compass")}
+    wanted = {"depth": bool(depth), "target": bool(target), "compass": bool(compass)}
+    if have[1:] != (h, w, 3) or stored != wanted:
+        flags = ", ".join(f"{key}={value}" for key, value in stored.items())
+        raise ValueError(f"The dataset in {directory} stores pixels {have[1:]}, {flags}; "
+                         "reopen it with the same image_size, depth, target and compass, or "
+                         "use another run directory.")
     if have[0] != capacity:
         raise ValueError(f"The dataset in {directory} has capacity {have[0]}, not {capacity}; "
                          "reopen it with that capacity.")

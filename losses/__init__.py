@@ -23,7 +23,7 @@ from losses.networks import (
     make_seed000_policy,
 )
 from losses.nll import NLLLoss
-from losses.transforms import PrevActionReward, WireObservation
+from losses.transforms import Compass, PrevActionReward, WireObservation
 
 __all__ = [
     "FENet",
@@ -40,6 +40,7 @@ __all__ = [
     "PPODepthLoss",
     "PrevActionReward",
     "WireObservation",
+    "Compass",
     "Seed000Net",
     "Seed000Trunk",
     "depth_to_bins",

@@ -1,5 +1,6 @@
-"""Env-side transforms: the recurrent navigation network's extra inputs (:class:`PrevActionReward`)
-and the buzz-wire DQN's observation conditions (:class:`WireObservation`).
+"""Env-side transforms: the recurrent navigation network's extra inputs (:class:`PrevActionReward`),
+the reactive network's heading sensor (:class:`Compass`) and the buzz-wire DQN's observation
+conditions (:class:`WireObservation`).
 
 TorchRL 0.14.1 ships no transform that exposes the previous action and reward as
 observations, so :class:`PrevActionReward` does it. Keys written (root and ``"next"``):
@@ -81,6 +82,38 @@ class PrevActionReward(Transform):
             -1, self.num_actions - 1, shape=shape, dtype=torch.int64, device=device
         )
         observation_spec[self.prev_reward_key] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
+        return observation_spec
+
+
+class Compass(Transform):
+    """A heading sensor: ``"compass"`` float32 ``(..., 2)`` = (cos, sin) of the world heading.
+
+    The mazes' ``"heading"`` is a privileged entry (the Gymnasium env hides it); this transform
+    turns it into what a robot's compass (or IMU heading) reads, so a network may take it as an
+    input (``net.compass``). The view alone does not say which way a doorway leads: the same
+    doorway seen from either side looks alike, and the courses run from the west (spawn) to the
+    east (goal). Under the left-right mirror of :func:`pipeline.augment.mirror_half` (a world
+    reflected about the east-west axis) the heading becomes its negative, so the sine flips.
+
+    Args:
+        in_key: the heading entry (radians, shape ``(..., 1)``).
+        out_key: the compass entry written on reset and on every step.
+    """
+
+    def __init__(self, in_key: str = "heading", out_key: str = "compass") -> None:
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+
+    def _apply_transform(self, heading: torch.Tensor) -> torch.Tensor:
+        angle = heading.to(torch.float32)
+        return torch.cat([torch.cos(angle), torch.sin(angle)], dim=-1)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        heading = observation_spec[self.in_keys[0]]
+        observation_spec[self.out_keys[0]] = Bounded(
+            -1.0, 1.0, shape=(*heading.shape[:-1], 2), dtype=torch.float32, device=heading.device)
         return observation_spec
 
 

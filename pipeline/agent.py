@@ -5,7 +5,9 @@
 network and wraps it in the very policy module the evaluation runs
 (:class:`pipeline.parts.PolicyFactory`, role ``"eval"``). The returned :class:`Agent` keeps
 what the env's transforms would carry between steps — the LSTM state, the previous action and
-reward, the start-of-episode flag (which also resets the turn-reversal rule) — so
+reward, the start-of-episode flag (which also resets the turn-reversal rule) — and reads a
+compass network's (cos, sin) from the observation's ``heading`` (the Gymnasium env returns it
+in ``info``), so
 ``agent.act(obs)`` works on the plain observations of ``gymnasium.make("mindagger/...")`` or
 ``envs.make_env``::
 
@@ -108,6 +110,8 @@ class Agent:
         else:
             td = TensorDict({k: torch.as_tensor(np.asarray(v)) for k, v in obs.items()
                              if k in self._wanted()}, [])
+        if "compass" in self.policy.in_keys and "compass" not in td.keys():
+            td.set("compass", _compass(obs))
         if "expert_action" in self.policy.in_keys and "expert_action" not in td.keys():
             td.set("expert_action", torch.tensor(0))  # unused: the learner alone drives
         td.update(self._carry)
@@ -117,7 +121,20 @@ class Agent:
         return td
 
     def _wanted(self) -> set:
-        return {k for k in self.policy.in_keys if isinstance(k, str)}
+        return {k for k in self.policy.in_keys if isinstance(k, str)} | {"heading"}
+
+
+def _compass(obs) -> torch.Tensor:
+    """The (cos, sin) a compass network reads, from the observation's ``heading``."""
+    keys = obs.keys() if isinstance(obs, (dict, TensorDictBase)) else ()
+    if "heading" not in keys:
+        raise ValueError("this run's network reads a compass (net.compass=true), and the "
+                         "observation has neither 'compass' nor 'heading': pass the heading "
+                         "too, e.g. agent.act({**obs, 'heading': info['heading']}) with the "
+                         "Gymnasium env (or make it with privileged_obs=True)")
+    from losses import Compass
+
+    return Compass()._apply_transform(torch.as_tensor(np.asarray(obs["heading"])).reshape(1))
 
 
 def _initial_state(policy) -> TensorDict:

@@ -30,13 +30,20 @@ def mirror_half(batch: TensorDictBase, generator: torch.Generator | None = None,
                 label_key: str = "expert_action") -> TensorDictBase:
     """Mirror a random half of ``batch`` in place: pixels (B, H, W, C) flipped along W and
     turn labels swapped. ``pixels_key`` may name several views of each state (the target
-    world's ``("pixels", "target")``): a mirrored row flips all of them. Returns ``batch``."""
+    world's ``("pixels", "target")``): a mirrored row flips all of them. A ``"compass"`` entry
+    (cos, sin of the heading) is mirrored with it: the sine changes sign, as the view's world
+    is reflected about the east-west axis. Returns ``batch``."""
     keys = (pixels_key,) if isinstance(pixels_key, str) else tuple(pixels_key)
     views, labels = [_views(batch, k, "mirror_half") for k in keys], batch.get(label_key)
     flip = torch.rand(views[0].shape[0], generator=generator) < 0.5
     for key, pixels in zip(keys, views):
         batch.set(key, torch.where(flip.view(-1, 1, 1, 1), pixels.flip(2), pixels))
     batch.set(label_key, torch.where(flip, MIRRORED_ACTION.to(labels.device)[labels], labels))
+    compass = batch.get("compass", None)
+    if compass is not None:
+        sign = torch.ones(compass.shape[0], 2, dtype=compass.dtype, device=compass.device)
+        sign[flip.to(compass.device), 1] = -1
+        batch.set("compass", compass * sign)
     return batch
 
 

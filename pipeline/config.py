@@ -14,7 +14,7 @@ import typing
 
 from pipeline.algorithms import ALGORITHMS, algorithm
 from pipeline.errors import ConfigError
-from pipeline.options import GROUPS, RESUMABLE, Config, options
+from pipeline.options import ABSENT_MEANS, GROUPS, RESUMABLE, Config, options
 
 
 def resolve(key: str, algo: str) -> str:
@@ -113,7 +113,11 @@ def reopen_config(saved: dict, overrides: dict | None = None, allowed=RESUMABLE,
                               f"network); allowed: {', '.join(allowed)}")
     config = Config(algo=algo)
     known = options()
-    for key, value in _flatten(saved).items():
+    flat = _flatten(saved)
+    for key, value in ABSENT_MEANS.items():
+        if key not in flat and algo in known[key][2]:
+            _set(config, key, value)
+    for key, value in flat.items():
         if key == "algo":
             continue
         if key not in known or algo not in known[key][2]:

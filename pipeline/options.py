@@ -21,7 +21,7 @@ import json
 from dataclasses import dataclass, field
 
 from pipeline.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
-                                 MAZE, MAZE_RL, RL, SIAMESE, TARGET, algorithm)
+                                 MAZE, MAZE_IMITATION, MAZE_RL, RL, SIAMESE, TARGET, algorithm)
 
 
 def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
@@ -156,6 +156,9 @@ class Net:
                              "on scenes never trained on", algos=SIAMESE)
     embed: int = _opt(512, "width of the siamese, fusion and head layers (seed 001: 512)",
                       algos=SIAMESE, lo=8)
+    compass: bool = _opt(True, "the network also reads a heading sensor, the (cos, sin) of "
+                         "the agent's heading (losses.Compass); false: seed 000's network, "
+                         "which sees pixels only", algos=MAZE_IMITATION)
     jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
                          "batch, factors in [1 - jitter, 1 + jitter] (0 = off)",
                          algos=IMITATION, lo=0, hi=1, hi_open=True)
@@ -362,6 +365,9 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
              "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
              "ray.num_cpus_per_node", "ray.num_gpus_learner")
+#: What an option added after a run was made means for that run's ``config.json``, which
+#: does not hold it: the behaviour the run had (never the newer default).
+ABSENT_MEANS = {"net.compass": False}
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",

@@ -53,6 +53,11 @@ def stores_target(cfg) -> bool:
     return algorithm(cfg.algo).world == "target"
 
 
+def reads_compass(cfg) -> bool:
+    """Whether the imitation network reads the heading sensor (``net.compass``, seed000 only)."""
+    return algorithm(cfg.algo).network == "seed000" and cfg.net.compass
+
+
 def uses_depth(cfg) -> bool:
     """Only the depth auxiliaries of PPO / A3C need rendered depth."""
     return algorithm(cfg.algo).network == "nav-a3c-d1d2" and cfg.loss.depth_coef > 0
@@ -143,6 +148,10 @@ def world_factory(cfg, suite: str | None = None, textures: str | None = None):
                            wire_transforms(cfg))
     kind, options = network_spec(cfg)
     transforms = NavTransforms(options) if kind == "nav-a3c-d1d2" else None
+    if options.get("compass"):
+        from losses import Compass
+
+        transforms = Compass
     return WorldFactory(suite or cfg.world.train_suite, textures or cfg.world.textures,
                         env_options(cfg, evaluation=suite is not None), transforms)
 
@@ -206,7 +215,7 @@ def network_spec(cfg) -> tuple[str, dict]:
     kind = algorithm(cfg.algo).network
     in_hw = list(observed_size(cfg))
     if kind == "seed000":
-        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout}
+        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "compass": reads_compass(cfg)}
     if kind in ("siamese", "siamese-ac"):
         from envs.targets import load_target_suite
 
@@ -247,7 +256,8 @@ def build_network(kind: str, options: dict) -> nn.Module:
         return actor_critic_module(kind, options)
     options = {**options, "in_hw": tuple(options["in_hw"])}
     if kind == "seed000":
-        return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0))
+        return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0),
+                          compass=options.get("compass", False))
     if kind == "siamese":
         from losses.networks import SiameseTargetNet
 
@@ -287,10 +297,12 @@ NETWORK_IN_KEYS = {"seed000": ("pixels",), "siamese": ("pixels", "target", "scen
 
 def network_module(kind: str, network: nn.Module):
     """``network`` as the TensorDict module ``NETWORK_IN_KEYS[kind] -> "logits"`` that the NLL
-    loss trains and the mixture policy acts with."""
+    loss trains and the mixture policy acts with (and ``"compass"`` for a compass network)."""
     from tensordict.nn import TensorDictModule
 
-    return TensorDictModule(network, in_keys=list(NETWORK_IN_KEYS[kind]), out_keys=["logits"])
+    compass = ("compass",) if getattr(network, "compass", False) else ()
+    return TensorDictModule(network, in_keys=[*NETWORK_IN_KEYS[kind], *compass],
+                            out_keys=["logits"])
 
 
 def init_network(cfg, network: nn.Module) -> None:
@@ -347,7 +359,8 @@ class PolicyFactory:
             from collectors import LearnerSchedule, MixturePolicy
 
             schedule = self.schedule if self.role == "nodes" else LearnerSchedule()
-            learner = network if kind == "seed000" else network_module(kind, network)
+            plain = kind == "seed000" and not getattr(network, "compass", False)
+            learner = network if plain else network_module(kind, network)
             return MixturePolicy(learner, schedule, seed=cfg.seed,
                                  speed=cfg.world.speed_action, no_reversal=cfg.nodes.no_reversal,
                                  epsilon=cfg.eval.epsilon if self.role == "eval" else 0.0)

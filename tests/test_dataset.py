@@ -69,6 +69,22 @@ def test_the_target_view_and_scene_are_stored_for_the_target_world(tmp_path):
         make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50)
 
 
+def test_the_compass_is_stored_on_request_and_fixes_the_schema(tmp_path):
+    rows = rollout_rows(10)
+    rows.set("compass", torch.rand(10, 2) * 2 - 1)
+    buffer = make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50, compass=True)
+    buffer.extend(rows)
+    assert torch.equal(buffer[:10]["compass"], rows["compass"])
+    with pytest.raises(KeyError, match="Compass"):  # rows of an env without the sensor
+        buffer.extend(rollout_rows(4))
+    assert len(buffer) == 10
+    save_dataset(buffer)
+    with pytest.raises(ValueError, match="compass=True"):  # reopened without the compass
+        make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50)
+    again = make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=50, compass=True)
+    assert torch.equal(again[:10]["compass"], rows["compass"])
+
+
 def test_reopening_the_directory_restores_states_counts_and_samples(tmp_path):
     buffer = make_dataset(tmp_path, SIZE, write_filter=DisagreementFilter(), capacity=200,
                           seed=5)

@@ -19,6 +19,7 @@ from test_pipeline_train import COMMON, FAMILY, tiny_config
 
 from collectors.dataset import dataset_runs, make_dataset
 from pipeline.__main__ import main
+from pipeline import parts
 from pipeline.checks import observed_size
 from pipeline.reporting.figures import read_metrics
 from pipeline.rundir import RunDir, release_lock
@@ -159,7 +160,8 @@ def kept_after_kill(run, before: dict) -> None:
     it had committed before the kill, and every committed row is a rendered frame (never an
     unwritten, all-zero row)."""
     cfg = run.config
-    dataset = make_dataset(run.path, observed_size(cfg), capacity=cfg.replay.capacity)
+    dataset = make_dataset(run.path, observed_size(cfg), capacity=cfg.replay.capacity,
+                           compass=parts.reads_compass(cfg))
     assert before["length"] > 0 and len(dataset) >= before["length"]
     assert dataset_runs(dataset).sum() >= sum(before["runs"]) > 0
     assert (dataset.column("pixels").flatten(1).sum(1) > 0).all()

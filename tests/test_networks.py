@@ -61,6 +61,24 @@ def test_seed000_bad_input_errors_name_the_fix():
         Seed000Trunk((30, 40), pixels_layout="nhwc")
 
 
+def test_seed000_with_a_compass_reads_it_beside_the_pixels():
+    net = Seed000Net((30, 40), compass=True).eval()
+    plain = Seed000Net((30, 40))
+    assert sum(p.numel() for p in net.parameters()) == sum(p.numel() for p in plain.parameters()) + 128
+    px, angle = _pixels(5, 30, 40), torch.linspace(-3, 3, 5).unsqueeze(-1)
+    east, turned = torch.cat([angle.cos(), angle.sin()], -1), torch.tensor([[0.0, 1.0]]).expand(5, 2)
+    assert net(px, east).shape == (5, 4)
+    assert not torch.allclose(net(px, east), net(px, turned))  # the heading changes the logits
+    policy = reactive.make_seed000_policy(net)
+    assert policy.in_keys == ["pixels", "compass"]
+    with pytest.raises(ValueError, match="pass the 'compass' entry"):
+        net(px)
+    with pytest.raises(ValueError, match="pixels only"):
+        plain(px, east)
+    with pytest.raises(ValueError, match=r"\(cos, sin\)"):
+        net(px, angle)
+
+
 def test_q_network_shares_trunk_and_writes_torchrl_keys():
     trunk = Seed000Trunk((30, 40))
     policy_net = Seed000Net(trunk=trunk)

@@ -124,3 +124,51 @@ def test_colour_jitter_changes_each_view_by_its_own_bounded_factors():
     jittered = colour_jitter(TensorDict({"pixels": red}, [1]), 0.4,
                              torch.Generator().manual_seed(2))["pixels"].float()
     assert (jittered[..., 0] > 2 * jittered[..., 1:].max()).all()  # red stays red
+
+
+def flipped_rows(layout):
+    rows = layout.shape[0]
+    return parse_layout(list(reversed(layout.rows)), name="upside-down",
+                        demo=[(rows - 1 - r, c) for r, c in layout.demo])
+
+
+def test_mirror_half_mirrors_the_compass_with_the_view():
+    gen = torch.Generator().manual_seed(0)
+    heading = torch.rand(256, 1, generator=gen) * 2 * math.pi - math.pi
+    compass = torch.cat([heading.cos(), heading.sin()], -1)
+    pixels = torch.randint(0, 256, (256, 6, 8, 3), dtype=torch.uint8, generator=gen)
+    batch = TensorDict({"pixels": pixels.clone(), "compass": compass.clone(),
+                        "expert_action": torch.zeros(256, dtype=torch.int64)}, [256])
+    mirror_half(batch, torch.Generator().manual_seed(1))
+    flipped = (batch["pixels"] != pixels).flatten(1).any(1)
+    assert 80 < int(flipped.sum()) < 176
+    mirrored_heading = -heading[flipped]  # the world reflected about the east-west axis
+    assert torch.allclose(batch["compass"][flipped],
+                          torch.cat([mirrored_heading.cos(), mirrored_heading.sin()], -1))
+    assert torch.equal(batch["compass"][~flipped], compass[~flipped])
+
+
+def test_the_compass_mirror_is_the_maze_reflected_north_south():
+    """A left-right flipped view with the heading negated is the view and pi_t's mirrored label
+    in the course turned upside down: the goal still lies east, so the compass stays true."""
+    upside = flipped_rows(COURSE)
+    height = COURSE.shape[0]
+    policy, mirror = CellPolicy(COURSE), CellPolicy(upside)
+    rng = np.random.default_rng(0)
+    same = total = 0
+    for _ in range(400):
+        x, y, heading = rng.uniform(1, COURSE.shape[1] - 1), rng.uniform(1, 5), rng.uniform(-3, 3)
+        target = policy._target_xy[policy.target_cell((x, y))]
+        error = math.remainder(math.atan2(target[1] - y, target[0] - x) - heading, math.tau)
+        if not COURSE.walkable()[height - 1 - int(y), int(x)] or abs(abs(error) - TURN_THRESHOLD) < 1e-3:
+            continue
+        total += 1
+        same += int(MIRRORED_ACTION[policy((x, y), heading)]) == mirror((x, height - y), -heading)
+    assert total > 100 and same / total > 0.95
+    maze = Maze(Capacity.for_layouts([COURSE]), "static", (24, 32))
+    views = []
+    for layout, y, heading in ((COURSE, 3.5, 0.3), (upside, height - 3.5, -0.3)):
+        maze.load(layout)
+        maze.place_agent((1.5, y), heading)
+        views.append(maze.render(depth=True)[1])
+    assert np.abs(views[0][:, ::-1] - views[1]).mean() < 0.05 * views[0].mean()

@@ -111,6 +111,22 @@ def test_config_round_trips_through_its_json(tmp_path):
         assert again == config and math.isclose(again.optim.lr, 0.002)
 
 
+def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypatch):
+    """A config.json written before ``net.compass`` existed reopens without the compass, even
+    where the default has changed since (its checkpoint and dataset have none)."""
+    from pipeline import config as config_module
+    from pipeline.options import ABSENT_MEANS
+
+    assert set(ABSENT_MEANS) <= set(options())
+    saved = make_config("mindagger", {"net.compass": "true"}).to_dict()
+    assert config_module.reopen_config(saved).net.compass is True
+    del saved["net"]["compass"]
+    monkeypatch.setitem(ABSENT_MEANS, "net.compass", False)
+    assert config_module.reopen_config(saved).net.compass is False
+    dqn = make_config("dqn", {}).to_dict()  # a leaf another family does not have: untouched
+    assert "compass" not in dqn.get("net", {}) and config_module.reopen_config(dqn).algo == "dqn"
+
+
 def test_world_expert_chooses_who_labels_the_imitation_states():
     from pipeline import parts
 

@@ -168,7 +168,8 @@ def _agent_matches_policy_file(run, algo):
 @torch.no_grad()
 def _network_action(network, kind, td) -> int:
     if kind == "seed000":
-        return int(network(td["pixels"][None]).argmax(-1))
+        compass = (td["compass"][None],) if network.compass else ()
+        return int(network(td["pixels"][None], *compass).argmax(-1))
     if kind == "siamese":
         return int(network(td["pixels"][None], td["target"][None], td["scene_id"][None]).argmax(-1))
     if kind in parts.Q_NETWORKS:

@@ -8,6 +8,10 @@ Architecture for a ``3x60x160`` frame (the bottom half of a 120x160 view)::
     Conv 2x5 (no padding) -> BN -> ELU -> Dropout2d  # 64x2x5 -> 128x1x1
     flatten -> Linear(128, 64) -> ELU -> Linear(64, 4)
 
+With ``compass=True`` (not seed 000: its network sees pixels only) the (cos, sin) of the
+heading (:class:`losses.transforms.Compass`) joins the 128 features before the 64-unit layer:
+``Linear(130, 64)``, 128 more parameters.
+
 Padding rule: every 5x5 stride-2 convolution uses padding 2, so each one maps a length
 ``n`` to ``ceil(n / 2)`` and the five of them map ``(H, W)`` to ``(ceil(H/32), ceil(W/32))``.
 The last convolution's kernel is exactly that remaining size, which reduces every feature
@@ -121,6 +125,8 @@ class Seed000Net(nn.Module):
         in_hw, dropout, pixels_layout: passed to :class:`Seed000Trunk`.
         num_actions: number of logits (4: forward, reverse, turn left, turn right).
         trunk: an existing :class:`Seed000Trunk` to share (weights are shared, not copied).
+        compass: also read the heading sensor ``compass`` (*B, 2) = (cos, sin), joined to the
+            trunk's features; ``forward(pixels, compass)`` then needs it.
     """
 
     def __init__(
@@ -131,13 +137,26 @@ class Seed000Net(nn.Module):
         dropout: float = 0.1,
         pixels_layout: str = "channels_last",
         trunk: Seed000Trunk | None = None,
+        compass: bool = False,
     ) -> None:
         super().__init__()
         self.trunk = trunk if trunk is not None else Seed000Trunk(in_hw, dropout=dropout, pixels_layout=pixels_layout)
-        self.head = Seed000Head(self.trunk.out_features, num_outputs=num_actions)
+        self.compass = bool(compass)
+        self.head = Seed000Head(self.trunk.out_features + 2 * self.compass, num_outputs=num_actions)
 
-    def forward(self, pixels: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(pixels))
+    def forward(self, pixels: torch.Tensor, compass: torch.Tensor | None = None) -> torch.Tensor:
+        features = self.trunk(pixels)
+        if self.compass != (compass is not None):
+            raise ValueError("this network was built with compass=" + str(self.compass)
+                             + ("; pass the 'compass' entry (cos, sin) of the heading" if self.compass
+                                else "; it reads pixels only: drop the compass input"))
+        if compass is not None:
+            if compass.shape[-1] != 2:
+                raise ValueError(f"compass must end in (cos, sin), shape (*B, 2); got "
+                                 f"{tuple(compass.shape)}")
+            features = torch.cat([features, compass.reshape(*features.shape[:-1], 2)
+                                  .to(features.dtype)], dim=-1)
+        return self.head(features)
 
 
 def make_seed000_policy(
@@ -147,7 +166,8 @@ def make_seed000_policy(
     out_key: str = "logits",
     **net_kwargs,
 ) -> TensorDictModule:
-    """Wrap a :class:`Seed000Net` as a TensorDictModule ``in_key -> out_key`` (logits).
+    """Wrap a :class:`Seed000Net` as a TensorDictModule ``in_key -> out_key`` (logits); a
+    network built with ``compass=True`` also reads ``"compass"``.
 
     This is the network policy pi_n the NLL loss trains and the collectors' mixture policy
     reads; ``net_kwargs`` go to :class:`Seed000Net` when ``net`` is not given.
@@ -156,7 +176,8 @@ def make_seed000_policy(
         net = Seed000Net(**net_kwargs)
     elif net_kwargs:
         raise TypeError(f"pass either net or network options, not both (got {sorted(net_kwargs)}).")
-    return TensorDictModule(net, in_keys=[in_key], out_keys=[out_key])
+    in_keys = [in_key, "compass"] if net.compass else [in_key]
+    return TensorDictModule(net, in_keys=in_keys, out_keys=[out_key])
 
 
 def make_q_network(
