@@ -76,9 +76,10 @@ def bytes_per_row(config) -> int:
     if config.family == "imitation":
         from collectors.dataset import example_record, row_bytes
 
-        from pipeline.parts import stores_target
+        from pipeline.parts import reads_compass, stores_target
 
-        return row_bytes(example_record(observed_size(config), target=stores_target(config)))
+        return row_bytes(example_record(observed_size(config), target=stores_target(config),
+                                        compass=reads_compass(config)))
     from pipeline.algorithms import DQN
 
     if config.algo in DQN:

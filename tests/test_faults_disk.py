@@ -53,7 +53,8 @@ def test_the_store_must_fit_the_free_space_unless_told_to_warn(small_disk, capsy
     runs = small_disk / "runs"
     argv = args_of("mindagger", runs, "big", **{"replay.capacity": "100000",
                                                 "learner_updates": "2"})
-    line = one_line(capsys, main(argv), 2, "replay.capacity=100000", "816 bytes", "MiB free",
+    # 824: the frame, the label, the ids and the compass column (2 float32) of the default network
+    line = one_line(capsys, main(argv), 2, "replay.capacity=100000", "824 bytes", "MiB free",
                     "is free there", "lower replay.capacity", "replay.disk_check=warn")
     assert str(runs) in line and not runs.exists()  # refused before anything was made
     assert main([*argv, "replay.disk_check=warn"]) == 0
