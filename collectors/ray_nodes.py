@@ -32,7 +32,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
-from collectors.dataset import example_record, save_dataset, write_filter_of
+from collectors.dataset import save_dataset, write_filter_of
 from collectors.filters import FILTERED_ON_NODE
 from collectors.nodes import AgentNodes
 from collectors.ray_cluster import (RayNodeSet, connect, node_environment,  # noqa: F401
@@ -107,7 +107,7 @@ def node_reply(run, write_path) -> TensorDict:
     kept = write_path.inv(run)
     if kept is None:  # nothing kept: no row of the stored columns
         record = write_path[0]
-        kept = example_record(record.image_size, record.depth, record.target)[:0]
+        kept = record.example()[:0]
     kept = kept.clone()  # its own storage: a view would pickle the whole collected batch
     out = TensorDict({"states": kept, "seen": torch.tensor(run.numel())}, batch_size=[])
     out.set("wire_bytes", torch.tensor(len(pickle.dumps(out, protocol=5)) + 16))

@@ -85,6 +85,12 @@ class PrevActionReward(Transform):
         return observation_spec
 
 
+def compass_reading(heading: torch.Tensor) -> torch.Tensor:
+    """(cos, sin) of ``heading`` (radians, ``(..., 1)``): what :class:`Compass` writes."""
+    angle = heading.to(torch.float32)
+    return torch.cat([torch.cos(angle), torch.sin(angle)], dim=-1)
+
+
 class Compass(Transform):
     """A heading sensor: ``"compass"`` float32 ``(..., 2)`` = (cos, sin) of the world heading.
 
@@ -104,8 +110,7 @@ class Compass(Transform):
         super().__init__(in_keys=[in_key], out_keys=[out_key])
 
     def _apply_transform(self, heading: torch.Tensor) -> torch.Tensor:
-        angle = heading.to(torch.float32)
-        return torch.cat([torch.cos(angle), torch.sin(angle)], dim=-1)
+        return compass_reading(heading)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return self._call(tensordict_reset)

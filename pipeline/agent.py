@@ -121,7 +121,8 @@ class Agent:
         return td
 
     def _wanted(self) -> set:
-        return {k for k in self.policy.in_keys if isinstance(k, str)} | {"heading"}
+        wanted = {k for k in self.policy.in_keys if isinstance(k, str)}
+        return wanted | {"heading"} if "compass" in wanted else wanted
 
 
 def _compass(obs) -> torch.Tensor:
@@ -132,9 +133,9 @@ def _compass(obs) -> torch.Tensor:
                          "observation has neither 'compass' nor 'heading': pass the heading "
                          "too, e.g. agent.act({**obs, 'heading': info['heading']}) with the "
                          "Gymnasium env (or make it with privileged_obs=True)")
-    from losses import Compass
+    from losses.transforms import compass_reading
 
-    return Compass()._apply_transform(torch.as_tensor(np.asarray(obs["heading"])).reshape(1))
+    return compass_reading(torch.as_tensor(np.asarray(obs["heading"])).reshape(1))
 
 
 def _initial_state(policy) -> TensorDict:
