@@ -43,8 +43,8 @@ from torchrl.data import LazyMemmapStorage, ReplayBuffer
 from torchrl.envs.transforms import Compose
 
 from collectors.filters import FILTERED_ON_NODE, WriteFilter
-from collectors.record import (ID_KEYS, LABEL_KEY, VERSION_KEYS, ImitationRecord,  # noqa: F401
-                               check_size, example_record)
+from collectors.record import (ID_KEYS, LABEL_KEY, OPTIONAL_COLUMNS, VERSION_KEYS,  # noqa: F401
+                               ImitationRecord, check_size, example_record, stored_flags)
 from collectors.store import (STATE_FILE, DatasetLock, DatasetStateError, Ledger, LedgerStorage,
                               LedgerWriter, open_columns, read_state, write_state)
 
@@ -186,13 +186,14 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
     """
     directory = Path(root) / "dataset"
     write_filter = write_filter if write_filter is not None else _keep_all()
-    transform = Compose(ImitationRecord(image_size, depth, target, compass), write_filter)
+    record = ImitationRecord(image_size, depth, target, compass)
+    transform = Compose(record, write_filter)
     generator = None if seed is None else torch.Generator().manual_seed(int(seed))
     state = read_state(directory, int(capacity))
     buffer = ImitationBuffer(directory, capacity, write_filter.seen.numel(), transform=transform,
                              batch_size=batch_size, generator=generator)
     if state is not None and (state["length"] or (directory / "storage").exists()):
-        _reopen(buffer, state, image_size, depth, capacity, target, compass)
+        _reopen(buffer, state, record, capacity)
         return buffer
     if (directory / "storage" / "meta.json").exists() or expected_size:
         raise DatasetStateError(
@@ -204,16 +205,15 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
     directory.mkdir(parents=True, exist_ok=True)
     with buffer.read_write_lock:
         buffer.save_state()  # first: a crash while the columns are made leaves an empty state
-        _initialise(buffer, buffer.storage, transform[0].example())
+        _initialise(buffer, buffer.storage, record.example())
         buffer.save_state()
     return buffer
 
 
-def _reopen(buffer: ImitationBuffer, state: dict, image_size, depth, capacity, target,
-            compass) -> None:
+def _reopen(buffer: ImitationBuffer, state: dict, record: ImitationRecord, capacity) -> None:
     directory = buffer.directory
     columns = _columns(directory)
-    _check_schema(directory, columns, image_size, depth, capacity, target, compass)
+    _check_schema(directory, columns, record, capacity)
     buffer.storage._storage, buffer.storage.initialized = columns, True
     with buffer.read_write_lock:
         buffer.ledger.load(state, write_filter_of(buffer))
@@ -289,16 +289,16 @@ def _columns(directory: Path) -> TensorDict:
     return open_columns(directory / "storage")
 
 
-def _check_schema(directory: Path, columns: TensorDict, image_size, depth, capacity,
-                  target=False, compass=False) -> None:
-    h, w = check_size(image_size)
+def _check_schema(directory: Path, columns: TensorDict, record: ImitationRecord,
+                  capacity) -> None:
+    """The saved columns must be the schema ``record`` writes, with ``capacity`` rows."""
     have = tuple(columns.get("pixels").shape)
-    stored = {key: key in columns.keys() for key in ("depth", "target", "compass")}
-    wanted = {"depth": bool(depth), "target": bool(target), "compass": bool(compass)}
-    if have[1:] != (h, w, 3) or stored != wanted:
+    stored = stored_flags(columns)
+    wanted = {flag: flag in record.flags for flag in OPTIONAL_COLUMNS}
+    if have[1:] != (*record.image_size, 3) or stored != wanted:
         flags = ", ".join(f"{key}={value}" for key, value in stored.items())
         raise ValueError(f"The dataset in {directory} stores pixels {have[1:]}, {flags}; "
-                         "reopen it with the same image_size, depth, target and compass, or "
+                         f"reopen it with the same image_size, {', '.join(OPTIONAL_COLUMNS)}, or "
                          "use another run directory.")
     if have[0] != capacity:
         raise ValueError(f"The dataset in {directory} has capacity {have[0]}, not {capacity}; "

@@ -111,7 +111,7 @@ def _open_dataset(cfg, run: RunDir, write_filter, family: dict | None):
     try:
         return make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
                             capacity=cfg.replay.capacity, seed=cfg.seed,
-                            target=parts.stores_target(cfg), compass=parts.reads_compass(cfg),
+                            **parts.dataset_columns(cfg),
                             expected_size=(family or {}).get("dataset_size", 0))
     except DatasetStateError as err:
         raise ConfigError(f"RESUME: {err}") from None

@@ -59,6 +59,12 @@ def reads_compass(cfg) -> bool:
     return algorithm(cfg.algo).network == "seed000" and cfg.net.compass
 
 
+def dataset_columns(cfg) -> dict[str, bool]:
+    """The optional columns of the run's imitation dataset, as the flags of
+    :func:`collectors.make_dataset` and :func:`collectors.dataset.example_record`."""
+    return {"target": stores_target(cfg), "compass": reads_compass(cfg)}
+
+
 def uses_depth(cfg) -> bool:
     """Only the depth auxiliaries of PPO / A3C need rendered depth."""
     return algorithm(cfg.algo).network == "nav-a3c-d1d2" and cfg.loss.depth_coef > 0

@@ -76,10 +76,9 @@ def bytes_per_row(config) -> int:
     if config.family == "imitation":
         from collectors.dataset import example_record, row_bytes
 
-        from pipeline.parts import reads_compass, stores_target
+        from pipeline.parts import dataset_columns
 
-        return row_bytes(example_record(observed_size(config), target=stores_target(config),
-                                        compass=reads_compass(config)))
+        return row_bytes(example_record(observed_size(config), **dataset_columns(config)))
     from pipeline.algorithms import DQN
 
     if config.algo in DQN:

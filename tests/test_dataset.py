@@ -142,3 +142,37 @@ def test_a_sample_waits_for_the_write_in_flight(tmp_path):
     writer.join()
     assert len(buffer) == 20
     assert (sample["pixels"] == 255).any()  # the sample came after the write, whole
+
+
+@pytest.mark.parametrize("flags", [(), ("depth",), ("target",), ("compass",),
+                                   ("depth", "target", "compass")])
+def test_the_zero_row_the_stored_rows_and_the_reopen_check_follow_one_schema(tmp_path, flags):
+    """Every optional column is listed once (collectors.record.OPTIONAL_COLUMNS): the zero row
+    that makes the storage, the projection of collector rows and the check of a saved
+    dataset's columns agree on keys, dtypes and shapes, whichever flags are on."""
+    from collectors.record import ImitationRecord, example_record, stored_flags
+
+    n, on = 6, dict.fromkeys(flags, True)
+    rows = rollout_rows(n)
+    rows.update({"target": torch.randint(0, 256, (n, *SIZE, 3), dtype=torch.uint8),
+                 "scene_id": torch.arange(n).reshape(n, 1), "compass": torch.rand(n, 1, 2)})
+    zero = example_record(SIZE, **on)
+    stored = ImitationRecord(SIZE, **on).inv(rows)
+    assert set(stored.keys(True, True)) == set(zero.keys(True, True))
+    for key in zero.keys(True, True):
+        assert stored[key].dtype == zero[key].dtype, key
+        assert stored[key].shape[1:] == zero[key].shape[1:], key
+    assert stored_flags(zero) == {flag: flag in flags for flag in ("depth", "target", "compass")}
+    buffer = make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=20, **on)
+    buffer.extend(rows)
+    assert torch.equal(buffer[:n]["pixels"], rows["pixels"])
+    if flags:  # reopened without the flags: refused, naming what is stored
+        with pytest.raises(ValueError, match=f"{flags[0]}=True"):
+            make_dataset(tmp_path, SIZE, write_filter=KeepAll(), capacity=20)
+
+
+def test_rows_without_a_flagged_column_are_refused_naming_where_it_comes_from():
+    from collectors.record import ImitationRecord
+
+    with pytest.raises(KeyError, match=r"\['compass'\].*Compass transform"):
+        ImitationRecord(SIZE, compass=True).inv(rollout_rows(3))

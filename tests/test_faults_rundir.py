@@ -161,7 +161,7 @@ def kept_after_kill(run, before: dict) -> None:
     unwritten, all-zero row)."""
     cfg = run.config
     dataset = make_dataset(run.path, observed_size(cfg), capacity=cfg.replay.capacity,
-                           compass=parts.reads_compass(cfg))
+                           **parts.dataset_columns(cfg))
     assert before["length"] > 0 and len(dataset) >= before["length"]
     assert dataset_runs(dataset).sum() >= sum(before["runs"]) > 0
     assert (dataset.column("pixels").flatten(1).sum(1) > 0).all()
