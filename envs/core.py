@@ -67,6 +67,10 @@ class NavConfig:
     random_spawn: bool | None = None
     """Spawn on a random safe cell with a random heading; None: False for courses (the spawn
     cell, facing along the demonstration), True for labmaze (like DMLab's nav_maze_static)."""
+    spawn_anywhere: float = 0.0
+    """Where ``random_spawn`` is off: the share of resets that spawn on a random safe cell with
+    a random heading all the same (0: always the layout's spawn). Imitation nodes use it to
+    meet states off the demonstration, such as a dead end beside a hazard strip."""
     goal_reward: float = 10.0
     """Reward for reaching the goal cell (ends the episode with success)."""
     death_reward: float = -10.0
@@ -103,6 +107,9 @@ class NavConfig:
             raise ValueError(f"expert_lookahead={self.expert_lookahead} must be at least 1 (cells)")
         if self.time_limit <= 0:
             raise ValueError(f"time_limit={self.time_limit} must be positive (seconds)")
+        if not 0.0 <= float(self.spawn_anywhere) <= 1.0:
+            raise ValueError(f"spawn_anywhere={self.spawn_anywhere} is a share of the resets; "
+                             "give a number from 0 to 1")
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> "NavConfig":
@@ -187,7 +194,8 @@ class NavTask:
 
     def _spawn(self, layout: Layout, rng) -> tuple[np.ndarray, float]:
         rows = layout.shape[0]
-        if self.random_spawn:
+        anywhere = self.config.spawn_anywhere  # the generator is drawn only when it is on
+        if self.random_spawn or (anywhere > 0 and rng.random() < anywhere):
             cells = [c for c in layout.cells(".Sima") if c != layout.goal]
             cell = cells[int(rng.integers(len(cells)))]
             return cell_centre(cell, rows, CELL), float(rng.uniform(-math.pi, math.pi))

@@ -73,6 +73,11 @@ class World:
                               "(seed 000 section 4)", algos=IMITATION)
     random_spawn: bool = _opt(True, "spawn on a random cell with a random heading (DMLab's "
                               "nav_maze_static); false: the layout's spawn", algos=MAZE_RL)
+    spawn_anywhere: float = _opt(0.0, "share of the nodes' episodes that start on a random safe "
+                                 "cell with a random heading instead of the layout's spawn "
+                                 "(pi_t labels from anywhere: the safe way back to its "
+                                 "demonstration); the evaluation always starts at the spawn",
+                                 algos=MAZE_IMITATION, lo=0, hi=1)
     reward: str = _opt("sparse", "'sparse': goal, death and apple rewards; 'progress': plus "
                        "progress_scale per metre of geodesic progress (seed 002's arc-length "
                        "reward)", choices=("sparse", "progress"), algos=MAZE_RL)

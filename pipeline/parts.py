@@ -43,6 +43,8 @@ def env_options(cfg, evaluation: bool = False) -> dict:
         if evaluation:
             options["time_limit"] = min(w.time_limit, TIME_LIMITS["target"])
     if cfg.family == "imitation":
+        if not evaluation and not stores_target(cfg):
+            options["spawn_anywhere"] = w.spawn_anywhere
         return {**options, "speed_action": w.speed_action, "expert": w.expert}
     return {**options, "random_spawn": w.random_spawn, "goal_reward": w.goal_reward,
             "death_reward": w.death_reward, "apple_reward": w.apple_reward,

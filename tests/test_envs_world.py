@@ -150,3 +150,25 @@ def test_show_writes_the_pictures(tmp_path):
                      "course-test-000-world.png"]
     with pytest.raises(ValueError, match="SUITE/INDEX"):
         show.resolve("nonsense")
+
+
+def test_spawn_anywhere_starts_a_share_of_resets_off_the_demonstration():
+    """spawn_anywhere=1 spawns on safe cells (never a hazard, wall or the goal) with headings
+    that vary; 0 keeps the layout's spawn facing along the demonstration; outside [0, 1] is
+    refused naming the option."""
+    from envs.experts import cell_of
+
+    layout = "*******\n*S.L..*\n*..=.G*\n*.....*\n*******"
+    grid = np.array([list(r) for r in layout.split("\n")])
+    fixed, anywhere = task(layout, depth=False), task(layout, depth=False, spawn_anywhere=1.0)
+    starts = set()
+    for world in (fixed, anywhere):
+        for _ in range(12):
+            obs = world.reset()
+            cell = cell_of(obs["position"][:2], *grid.shape, 1.0)
+            starts.add((world is anywhere, cell, round(float(obs["heading"][0]), 3)))
+            assert grid[cell] in ".S"  # a safe cell, not the goal, a bridge or a hazard
+    assert {(c, h) for a, c, h in starts if not a} == {((1, 1), 0.0)}
+    assert len({c for a, c, h in starts if a}) > 3 and len({h for a, c, h in starts if a}) > 3
+    with pytest.raises(ValueError, match="spawn_anywhere=1.5"):
+        NavConfig(layouts=(layout,), spawn_anywhere=1.5)

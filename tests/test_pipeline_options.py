@@ -127,6 +127,26 @@ def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypa
     assert "compass" not in dqn.get("net", {}) and config_module.reopen_config(dqn).algo == "dqn"
 
 
+def test_spawn_anywhere_reaches_the_nodes_worlds_only():
+    """The nodes' worlds spawn anywhere on the share asked for; the evaluation's never does
+    (it starts every course at its spawn), and the other families refuse the option."""
+    from pipeline import parts
+
+    cfg = make_config("mindagger", {"world.spawn_anywhere": 0.5})
+    assert parts.env_options(cfg)["spawn_anywhere"] == 0.5
+    assert "spawn_anywhere" not in parts.env_options(cfg, evaluation=True)
+    assert parts.env_options(make_config("mindagger"))["spawn_anywhere"] == 0.0
+    tiny = {"world.spawn_anywhere": 0.5, "world.image_size": (16, 16)}
+    nodes = parts.world_factory(make_config("mindagger", tiny))(seed=0)
+    held_out = parts.world_factory(make_config("mindagger", tiny), suite="course-test")(seed=0)
+    assert nodes.base_env.task.config.spawn_anywhere == 0.5
+    assert held_out.base_env.task.config.spawn_anywhere == 0.0
+    with pytest.raises(ConfigError, match="spawn_anywhere"):
+        make_config("mindagger", {"world.spawn_anywhere": 1.5})
+    with pytest.raises(ConfigError, match="applies to"):
+        make_config("ppo", {"world.spawn_anywhere": 0.5})
+
+
 def test_world_expert_chooses_who_labels_the_imitation_states():
     from pipeline import parts
 
