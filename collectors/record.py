@@ -102,11 +102,11 @@ class ImitationRecord(Transform):
 
     def _check_rows(self, tensordict: TensorDictBase) -> None:
         """Refuse rows without the schema's keys, or with pixels of another size or dtype."""
-        have = set(tensordict.keys())
-        missing = [key for key in ("pixels", LABEL_KEY) if key not in have]
-        needs = [flag for flag in self.flags if not set(OPTIONAL_COLUMNS[flag]) <= have]
-        missing += [key for flag in needs for key in OPTIONAL_COLUMNS[flag] if key not in have]
+        wanted = ["pixels", LABEL_KEY,
+                  *(key for flag in self.flags for key in OPTIONAL_COLUMNS[flag])]
+        missing = [key for key in wanted if key not in tensordict.keys()]
         if missing:
+            needs = [flag for flag in self.flags if set(OPTIONAL_COLUMNS[flag]) & set(missing)]
             raise KeyError(f"ImitationRecord: the rows have no {missing} entry; write them "
                            "from an env with pixels and π_t's 'expert_action' (envs.make_env"
                            + "".join(f", {_SOURCES[flag]}" for flag in needs) + ").")

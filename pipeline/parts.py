@@ -260,9 +260,11 @@ def network_module(kind: str, network: nn.Module):
     loss trains and the mixture policy acts with (and ``"compass"`` for a compass network)."""
     from tensordict.nn import TensorDictModule
 
-    compass = ("compass",) if getattr(network, "compass", False) else ()
-    return TensorDictModule(network, in_keys=[*NETWORK_IN_KEYS[kind], *compass],
-                            out_keys=["logits"])
+    if kind == "seed000":  # its own wrapper knows which inputs the network was built with
+        from losses.networks import make_seed000_policy
+
+        return make_seed000_policy(network, in_key="pixels", out_key="logits")
+    return TensorDictModule(network, in_keys=list(NETWORK_IN_KEYS[kind]), out_keys=["logits"])
 
 
 def init_network(cfg, network: nn.Module) -> None:
