@@ -110,6 +110,9 @@ class NavConfig:
         if not 0.0 <= float(self.spawn_anywhere) <= 1.0:
             raise ValueError(f"spawn_anywhere={self.spawn_anywhere} is a share of the resets; "
                              "give a number from 0 to 1")
+        if self.family == "target" and self.spawn_anywhere:
+            raise ValueError(f"spawn_anywhere={self.spawn_anywhere}: the target family starts "
+                             "every episode on a random cell already (seed 001); leave it at 0")
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> "NavConfig":

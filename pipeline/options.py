@@ -73,7 +73,7 @@ class World:
                               "(seed 000 section 4)", algos=IMITATION)
     random_spawn: bool = _opt(True, "spawn on a random cell with a random heading (DMLab's "
                               "nav_maze_static); false: the layout's spawn", algos=MAZE_RL)
-    spawn_anywhere: float = _opt(0.0, "share of the nodes' episodes that start on a random safe "
+    spawn_anywhere: float = _opt(0.5, "share of the nodes' episodes that start on a random safe "
                                  "cell with a random heading instead of the layout's spawn "
                                  "(pi_t labels from anywhere: the safe way back to its "
                                  "demonstration); the evaluation always starts at the spawn",
@@ -372,7 +372,7 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "ray.num_cpus_per_node", "ray.num_gpus_learner")
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
-ABSENT_MEANS = {"net.compass": False}
+ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0}
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",

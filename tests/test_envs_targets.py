@@ -115,6 +115,11 @@ def test_arriving_while_touching_a_wall_fails_only_when_contacts_end_the_episode
     assert info["success"] == (mode == "ignore") and (reward > 0) == (mode == "ignore")
 
 
+def test_spawn_anywhere_is_refused_where_every_start_is_random_already():
+    with pytest.raises(ValueError, match="target family starts every episode on a random cell"):
+        NavConfig(family="target", suite="target-train", spawn_anywhere=0.5)
+
+
 def test_success_is_within_target_radius_of_the_object():
     task = task_for()
     task.config.layout = 0

@@ -112,8 +112,9 @@ def test_config_round_trips_through_its_json(tmp_path):
 
 
 def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypatch):
-    """A config.json written before ``net.compass`` existed reopens without the compass, even
-    where the default has changed since (its checkpoint and dataset have none)."""
+    """A config.json written before ``net.compass`` (or ``world.spawn_anywhere``) existed reopens
+    with the behaviour it had, even where the default has changed since (its checkpoint and
+    dataset have no compass; its nodes spawned at the layout's spawn)."""
     from pipeline import config as config_module
     from pipeline.options import ABSENT_MEANS
 
@@ -123,6 +124,9 @@ def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypa
     del saved["net"]["compass"]
     monkeypatch.setitem(ABSENT_MEANS, "net.compass", False)
     assert config_module.reopen_config(saved).net.compass is False
+    del saved["world"]["spawn_anywhere"]  # made before spawning anywhere: every episode at the spawn
+    assert config_module.reopen_config(saved).world.spawn_anywhere == 0.0
+    assert make_config("mindagger").world.spawn_anywhere == 0.5
     dqn = make_config("dqn", {}).to_dict()  # a leaf another family does not have: untouched
     assert "compass" not in dqn.get("net", {}) and config_module.reopen_config(dqn).algo == "dqn"
 
@@ -132,10 +136,11 @@ def test_spawn_anywhere_reaches_the_nodes_worlds_only():
     (it starts every course at its spawn), and the other families refuse the option."""
     from pipeline import parts
 
-    cfg = make_config("mindagger", {"world.spawn_anywhere": 0.5})
-    assert parts.env_options(cfg)["spawn_anywhere"] == 0.5
+    cfg = make_config("mindagger", {"world.spawn_anywhere": 0.25})
+    assert parts.env_options(cfg)["spawn_anywhere"] == 0.25
     assert "spawn_anywhere" not in parts.env_options(cfg, evaluation=True)
-    assert parts.env_options(make_config("mindagger"))["spawn_anywhere"] == 0.0
+    assert parts.env_options(make_config("dagger"))["spawn_anywhere"] == 0.5  # the default
+    assert parts.env_options(make_config("dagger", {"world.spawn_anywhere": 0}))["spawn_anywhere"] == 0
     tiny = {"world.spawn_anywhere": 0.5, "world.image_size": (16, 16)}
     nodes = parts.world_factory(make_config("mindagger", tiny))(seed=0)
     held_out = parts.world_factory(make_config("mindagger", tiny), suite="course-test")(seed=0)
