@@ -113,6 +113,12 @@ class NavConfig:
         if self.family == "target" and self.spawn_anywhere:
             raise ValueError(f"spawn_anywhere={self.spawn_anywhere}: the target family starts "
                              "every episode on a random cell already (seed 001); leave it at 0")
+        random_spawn = self.family == "labmaze" if self.random_spawn is None else self.random_spawn
+        if random_spawn and self.spawn_anywhere:
+            raise ValueError(f"spawn_anywhere={self.spawn_anywhere} has no effect with "
+                             f"random_spawn on (family={self.family!r}): every reset is on a "
+                             "random cell already; leave spawn_anywhere at 0 or set "
+                             "random_spawn=False")
 
     @classmethod
     def from_kwargs(cls, **kwargs) -> "NavConfig":
