@@ -113,8 +113,9 @@ class NavConfig:
         if self.family == "target" and self.spawn_anywhere:
             raise ValueError(f"spawn_anywhere={self.spawn_anywhere}: the target family starts "
                              "every episode on a random cell already (seed 001); leave it at 0")
-        random_spawn = self.family == "labmaze" if self.random_spawn is None else self.random_spawn
-        if random_spawn and self.spawn_anywhere:
+        if self.random_spawn is None:
+            self.random_spawn = self.family == "labmaze"
+        if self.random_spawn and self.spawn_anywhere:
             raise ValueError(f"spawn_anywhere={self.spawn_anywhere} has no effect with "
                              f"random_spawn on (family={self.family!r}): every reset is on a "
                              "random cell already; leave spawn_anywhere at 0 or set "
@@ -160,8 +161,7 @@ class NavTask:
         self._fields: dict[int, Fields] = {}  # per layout, computed on first use
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
                          config.motion, config.fovy, targets=config.family == "target")
-        self.random_spawn = (config.family == "labmaze" if config.random_spawn is None
-                             else config.random_spawn)
+        self.random_spawn = config.random_spawn  # resolved by NavConfig
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
         self.rng = np.random.default_rng(seed)
         self.layout_id = -1
