@@ -161,7 +161,6 @@ class NavTask:
         self._fields: dict[int, Fields] = {}  # per layout, computed on first use
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
                          config.motion, config.fovy, targets=config.family == "target")
-        self.random_spawn = config.random_spawn  # resolved by NavConfig
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
         self.rng = np.random.default_rng(seed)
         self.layout_id = -1
@@ -204,7 +203,7 @@ class NavTask:
     def _spawn(self, layout: Layout, rng) -> tuple[np.ndarray, float]:
         rows = layout.shape[0]
         anywhere = self.config.spawn_anywhere  # the generator is drawn only when it is on
-        if self.random_spawn or (anywhere > 0 and rng.random() < anywhere):
+        if self.config.random_spawn or (anywhere > 0 and rng.random() < anywhere):
             cells = [c for c in layout.cells(".Sima") if c != layout.goal]
             cell = cells[int(rng.integers(len(cells)))]
             return cell_centre(cell, rows, CELL), float(rng.uniform(-math.pi, math.pi))
