@@ -2,7 +2,7 @@
 
     python -m pipeline train --algo NAME [--resume RUN_DIR] [key=value ...]
     python -m pipeline eval RUN=runs/<dir> [suite=... textures=... episodes=... layouts=...
-                                            video=true|PATH.mp4] [--json]
+                                            video=true|PATH.mp4 episodes_csv=PATH.csv] [--json]
     python -m pipeline compare [key=value ...]
     python -m pipeline robustness RUN=runs/<dir> [fenet=PATH] [layouts=N] [workers=2]
 
@@ -54,7 +54,8 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
     evaluate = sub.add_parser("eval", help="evaluate a trained run on held-out layouts",
                               formatter_class=raw, epilog=(
                                   "RUN=<run dir> and, optionally, suite=, textures=, episodes=, "
-                                  "layouts=, greedy=, seed=, video=true|PATH.mp4"))
+                                  "layouts=, greedy=, seed=, video=true|PATH.mp4, "
+                                  "episodes_csv=PATH.csv (one row per episode)"))
     evaluate.add_argument("options", nargs="*", help="RUN=<dir> and key=value options")
     evaluate.add_argument("--json", action="store_true", help="print the metrics as JSON")
     compare = sub.add_parser("compare", help="train variants of a family on several seeds under "
@@ -136,10 +137,16 @@ def _eval(overrides: dict, as_json: bool) -> int:
     if not run_dir:
         raise ConfigError("give the run to evaluate: RUN=runs/<dir> (make eval RUN=...)")
     video = overrides.pop("video", "false")
+    table = _csv_path(overrides.pop("episodes_csv", ""))
     options = {EVAL_ALIASES.get(k, k): v for k, v in overrides.items()}
     run = RunDir.read(run_dir, options)
     path = _video_path(run, video)
-    metrics = evaluate_run(run, video_path=path)
+    records = [] if table is not None else None
+    metrics = evaluate_run(run, video_path=path, records=records)
+    if table is not None:
+        from pipeline.reporting.figures import replace_rows
+
+        replace_rows(table, records)
     from pipeline.evaluation import json_metrics
 
     print(json.dumps(json_metrics(metrics), allow_nan=False) if as_json
@@ -161,6 +168,19 @@ def _robustness(overrides: dict) -> int:
         raise ConfigError("layouts= and workers= take whole numbers") from None
     print(markdown(robustness(run_dir, overrides.get("fenet", ""), layouts, workers)))
     return 0
+
+
+def _csv_path(value: str) -> Path | None:
+    """``episodes_csv=``'s file, checked before the evaluation runs (None: not asked for)."""
+    if not value:
+        return None
+    path = Path(value)
+    if path.suffix != ".csv" or path.is_dir():
+        raise ConfigError(f"option episodes_csv={value!r}: give a file path ending in .csv")
+    if not path.parent.is_dir():
+        raise ConfigError(f"option episodes_csv={value!r}: the folder {str(path.parent)!r} "
+                          "does not exist; create it or give another path")
+    return path
 
 
 def _video_path(run, video: str):

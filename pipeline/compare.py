@@ -15,6 +15,9 @@ them:
 * ``comparison.json``: every seed's figures (``null`` where a seed never reached ``level``);
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
   seeds with its 95 % band;
+* per run, ``final-episodes.csv`` (and ``final-episodes-<suite>.csv``): one row per episode of
+  its final evaluation (:func:`pipeline.evaluation.episode_record`), for reading runs course by
+  course;
 * the family's own report where it has one (target: seed 001's Table 1 and Figure 4,
   :mod:`pipeline.compare_target`).
 
@@ -37,6 +40,7 @@ from pipeline.config import make_config
 from pipeline.errors import ConfigError
 from pipeline.evaluation import json_metrics
 from pipeline.reporting import seeds as stats
+from pipeline.reporting.figures import replace_rows
 from pipeline.rundir import RunDir
 
 
@@ -231,13 +235,17 @@ def _final_eval(path: Path, suite: str, fam: Family, final_layouts: int, name: s
         return json.loads(out.read_text())
     options = {"world.test_suite": suite, "eval.episodes": fam.final_episodes,
                "eval.layouts": final_layouts, "eval.video": False}
+    records = []
     try:
-        metrics = json_metrics(evaluate_run(RunDir.read(path, options)))
+        metrics = json_metrics(evaluate_run(RunDir.read(path, options), records=records))
     except ConfigError as err:
         if suite == fam.final_suite:
             raise
         print(f"compare: {path.name} not driven on {suite}: {err}", flush=True)
         metrics = {"skipped": str(err)}
+    if records:  # course by course, for paired reading across runs (before the summary)
+        replace_rows(path / name.replace("final-eval", "final-episodes").replace(".json", ".csv"),
+                     records)
     out.write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
     return metrics
 

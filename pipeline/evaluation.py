@@ -19,7 +19,7 @@ import copy
 import io
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable, Iterator
 
 import numpy as np
@@ -31,7 +31,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from collectors._worker import NodeEnvFactory
 from envs.actions import NUM_ACTIONS
 from envs.layout import Layout
-from pipeline.reporting.video import EpisodeVideo
+from pipeline.reporting.video import write_video
 
 #: Keys of :func:`evaluate_policy`'s result (all floats).
 METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes",
@@ -159,6 +159,19 @@ def episode_from_rollout(rollout: TensorDictBase) -> Episode:
                    reward_sum=float(nxt.get("reward").double().sum()), collision=collision)
 
 
+def episode_record(episode: Episode, layout: int, name: str, k: int, seed: int) -> dict:
+    """One episode as a flat row (``pipeline eval episodes_csv=``): the layout's index in the
+    suite and its name, the episode ``k`` on that layout and its seed, the :class:`Episode`
+    fields (``return`` for ``reward_sum``), ``spl``, ``path_ratio`` and the ``outcome``:
+    ``success``, ``death`` or ``timeout`` (neither: the time limit or the step cap)."""
+    row = {"layout": layout, "layout_name": name, "episode": k, "seed": seed,
+           "outcome": "success" if episode.success else "death" if episode.death else "timeout"}
+    row.update({f.name: getattr(episode, f.name) for f in fields(Episode)})
+    row["return"] = row.pop("reward_sum")
+    row.update(spl=episode.spl, path_ratio=episode.path_ratio)
+    return {key: int(v) if isinstance(v, bool) else v for key, v in row.items()}
+
+
 def summarise(episodes: list[Episode]) -> dict:
     """:data:`METRICS` over ``episodes`` (floats; accuracy pools all decisions), the return's
     mean and standard deviation, the success count with its Wilson 95 % interval, the share of
@@ -280,17 +293,24 @@ class EvalSession:
         check_decision(policy, self.env, self.spec.exploration)
         for k in range(self.spec.episodes):
             for index in self.indices:
-                yield index, k, self.rollout(policy, index, self.spec.seed + index
-                                             + k * self.suite_size)
+                yield index, k, self.rollout(policy, index, self.episode_seed(index, k))
 
-    def run(self, weights, video_path=None) -> dict:
-        """Load ``weights`` and drive every (episode, layout); returns :data:`METRICS`."""
+    def episode_seed(self, index: int, k: int) -> int:
+        """The seed of episode ``k`` on layout ``index`` (see :class:`EvalSpec`)."""
+        return self.spec.seed + index + k * self.suite_size
+
+    def run(self, weights, video_path=None, records: list | None = None) -> dict:
+        """Load ``weights`` and drive every (episode, layout); returns :data:`METRICS`. A
+        ``records`` list receives one :func:`episode_record` per episode, in driving order."""
         episodes = []
         for index, k, rollout in self.rollouts(weights):
+            layout = self.base.task.layouts[index]  # a maze Layout, or a buzz Wire (no map)
             if video_path is not None and not episodes:
-                layout = self.base.task.layouts[index]  # a maze Layout, or a buzz Wire (no map)
                 write_video(video_path, layout if isinstance(layout, Layout) else None, rollout)
             episodes.append(episode_from_rollout(rollout))
+            if records is not None:
+                records.append(episode_record(episodes[-1], index, getattr(layout, "name", ""),
+                                              k, self.episode_seed(index, k)))
         return summarise(episodes)
 
     def rollout(self, policy, index: int, seed: int) -> TensorDictBase:
@@ -365,10 +385,11 @@ def _learner_output_problem(policy, tensordict) -> str | None:
             "network, not a TensorDictModule wrapper or a module with several outputs)")
 
 
-def evaluate_policy(spec: EvalSpec, weights, video_path=None) -> dict:
+def evaluate_policy(spec: EvalSpec, weights, video_path=None, records: list | None = None) -> dict:
     """Evaluate ``weights`` (a ``state_dict`` of the module ``spec.policy_factory`` builds) on
     ``spec``'s layouts, in this process. With ``video_path`` the first episode (k = 0, first
-    layout) is written there (:class:`pipeline.reporting.video.EpisodeVideo`).
+    layout) is written there (:class:`pipeline.reporting.video.EpisodeVideo`); a ``records``
+    list receives one :func:`episode_record` per episode.
 
     Returns floats: ``success`` (rate), ``distance`` (mean final geodesic metres), ``accuracy``
     (fraction of all decisions equal to pi_t's label), ``episode_length``, ``spl``,
@@ -376,25 +397,4 @@ def evaluate_policy(spec: EvalSpec, weights, video_path=None) -> dict:
     Wilson 95 % interval ``success_lo``/``success_hi``, ``collision_rate``, and over the
     successful episodes ``success_length`` (steps) and ``path_ratio`` (see :func:`summarise`).
     """
-    return EvalSession(spec).run(weights, video_path)
-
-
-def _action_prob(rollout: TensorDictBase, t: int, action: int) -> float | None:
-    if "probs" in rollout.keys():
-        return float(rollout.get("probs")[t].reshape(-1)[action])
-    if "logits" in rollout.keys():
-        return float(rollout.get("logits")[t].float().softmax(-1).reshape(-1)[action])
-    return None
-
-
-def write_video(path, layout, rollout: TensorDictBase, **options) -> EpisodeVideo:
-    """The MP4 of one rollout: every decision with its action (and probability), then the
-    final view; ``options`` go to :class:`EpisodeVideo` (``px``, ``min_height``, ...).
-    Returns the finished video (``frames``, ``last_frame``)."""
-    view = lambda td, t: {key: td.get(key)[t].numpy() for key in ("pixels", "position", "heading")}
-    actions = rollout.get("action").reshape(-1).tolist()
-    with EpisodeVideo(path, layout, **options) as video:
-        for t, action in enumerate(actions):
-            video.add(view(rollout, t), int(action), _action_prob(rollout, t, int(action)))
-        video.add(view(rollout.get("next"), len(actions) - 1))
-    return video
+    return EvalSession(spec).run(weights, video_path, records)

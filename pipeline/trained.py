@@ -6,11 +6,12 @@ from __future__ import annotations
 from pipeline import parts
 
 
-def evaluate_run(run, video_path=None) -> dict:
+def evaluate_run(run, video_path=None, records: list | None = None) -> dict:
     """Drive the ``policy.pt`` of ``run`` (a :class:`pipeline.rundir.RunDir` read with the
     evaluation's options) on its config's test suite and textures; returns the evaluation's
     metrics (:func:`pipeline.evaluation.evaluate_policy`) with ``run``, ``suite`` and
-    ``textures``."""
+    ``textures``. A ``records`` list receives one row per episode
+    (:func:`pipeline.evaluation.episode_record`)."""
     from pipeline.evaluation import evaluate_policy
     from pipeline.fenet import require_fenet
     from pipeline.harness import evaluation_spec
@@ -20,6 +21,7 @@ def evaluate_run(run, video_path=None) -> dict:
     network = parts.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])
     weights = parts.PolicyFactory(run.config, "eval").wrap(network).state_dict()
-    metrics = evaluate_policy(evaluation_spec(run.config), weights, video_path=video_path)
+    metrics = evaluate_policy(evaluation_spec(run.config), weights, video_path=video_path,
+                              records=records)
     return {"run": str(run.path), "suite": run.config.world.test_suite,
             "textures": parts.test_textures(run.config), **metrics}

@@ -83,6 +83,10 @@ def test_damaged_foreign_and_crafted_files_end_with_one_line_naming_them(tmp_pat
     torch.save({"format": Crafted(marker)}, run.policy_path)
     one_line(capsys, main(["eval", f"RUN={run.path}"]), 2, "policy.pt", "cannot be loaded")
     assert not marker.exists()
+    for table, said in ((tmp_path / "rows.txt", "ending in .csv"),
+                        (tmp_path / "no" / "rows.csv", "does not exist; create it")):
+        rc = main(["eval", f"RUN={run.path}", f"episodes_csv={table}"])  # refused before driving
+        one_line(capsys, rc, 2, "episodes_csv", said)
 
 
 def test_a_resume_drops_the_half_written_last_line_of_metrics(tmp_path, capsys):

@@ -227,3 +227,23 @@ def test_no_reversal_never_undoes_its_last_turn_and_forgets_it_between_episodes(
         assert bool(rollouts[1].get("is_init")[0]) and not rollouts[1].get("is_init")[1:].any()
         # evaluate_policy's metrics are those of exactly these rollouts
         assert evaluate_policy(spec, {}) == summarise([episode_from_rollout(r) for r in rollouts])
+
+
+def test_per_episode_records_match_the_summary_and_the_seeding_rule():
+    """One row per (episode k, layout), in driving order, seeded ``seed + i + k * len(suite)``;
+    their outcomes add up to the summary's counts (forward: success, timeout, death)."""
+    three = WorldFactory("course-test", "static",
+                         {**TINY, "layouts": (CORRIDOR, DEAD_END, HAZARD), "time_limit": 2.0})
+    records = []
+    policy = forward_policy()
+    result = evaluate_policy(EvalSpec(three, policy, episodes=2, seed=5),
+                             policy().state_dict(), records=records)
+    assert [(r["episode"], r["layout"]) for r in records] == [(k, i) for k in (0, 1)
+                                                              for i in (0, 1, 2)]
+    assert [r["seed"] for r in records] == [5 + i + 3 * k for k in (0, 1) for i in (0, 1, 2)]
+    assert [r["outcome"] for r in records] == ["success", "timeout", "death"] * 2
+    assert sum(r["success"] for r in records) == result["successes"] == 2
+    assert sum(r["death"] for r in records) / len(records) == result["death_rate"]
+    assert sum(r["steps"] for r in records) / len(records) == result["episode_length"]
+    assert records[1]["steps"] == 20 and records[0]["spl"] > 0.9 and records[1]["spl"] == 0
+    assert all(isinstance(r["layout_name"], str) for r in records)

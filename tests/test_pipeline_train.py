@@ -118,9 +118,12 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
 
     capsys.readouterr()
     config_text = (run.path / "config.json").read_text()
-    assert main(["eval", f"RUN={run.path}", "episodes=1", "--json"]) == 0
+    table = tmp_path / "episodes.csv"
+    assert main(["eval", f"RUN={run.path}", "episodes=1", f"episodes_csv={table}", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["success_lo"] <= report["success"] <= report["success_hi"]
+    rows = read_metrics(table)  # one row per episode, adding up to the summary
+    assert len(rows["success"]) == report["episodes"] and rows["success"].sum() == report["successes"]
     assert (run.path / "config.json").read_text() == config_text  # never rewritten
     _agent_matches_policy_file(run, algo)
     if algo in WIRE:
@@ -288,6 +291,9 @@ def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(
             final = json.loads((folder / f"{algo}-seed{seed}" / "final-eval.json").read_text())
             assert final["suite"] == "course-test-100" and final["episodes"] == 2
             assert (folder / f"{algo}-seed{seed}" / "metrics.csv").exists()
+            courses = read_metrics(folder / f"{algo}-seed{seed}" / "final-episodes.csv")
+            assert courses["layout"].tolist() == [0, 1]  # the same two courses for every run
+            assert courses["success"].sum() == final["successes"]
     assert "states ÷ DAgger's" in table and "/4 (" in table  # 2 seeds x 2 episodes pooled
     assert (folder / "comparison.png").stat().st_size > 1000
 

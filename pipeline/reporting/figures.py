@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import math
 import numbers
+import os
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +92,17 @@ def _column(values: list[str]):
         return np.array([float(v) if v.strip() else math.nan for v in values], dtype=float)
     except ValueError:
         return np.array(values, dtype=object)
+
+
+def replace_rows(path, rows: list[dict]) -> None:
+    """Write ``rows`` (same keys each, :func:`write_metrics_row`'s values) as the CSV at
+    ``path``, replacing it whole: a write cut short leaves the old file and a ``.partial``."""
+    path = Path(path)
+    partial = path.with_name(path.name + ".partial")
+    partial.unlink(missing_ok=True)
+    for row in rows:
+        write_metrics_row(partial, row)
+    os.replace(partial, path)
 
 
 def read_metrics(path) -> dict[str, np.ndarray]:

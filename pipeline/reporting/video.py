@@ -17,6 +17,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tensordict import TensorDictBase
 
 from envs.actions import ACTION_NAMES
 from envs.layout import Layout
@@ -27,7 +28,7 @@ from pipeline.reporting.mp4 import (FIX, H264Writer, _Sample, even, ffmpeg_exe, 
 
 __all__ = ["EpisodeVideo", "H264Writer", "compose", "draw_agent", "even", "ffmpeg_exe",
            "read_clip", "read_frames", "read_video", "scale_view", "world_to_map", "write_mp4",
-           "FIX"]
+           "write_video", "FIX"]
 
 PATH_COLOUR = (255, 0, 255)
 CAPTION_HEIGHT = 24
@@ -182,3 +183,24 @@ class EpisodeVideo:
         elif self.writer is not None:
             self.writer.abort()  # the episode failed: no half file, no second error
             self.writer = None
+
+
+def _action_prob(rollout: TensorDictBase, t: int, action: int) -> float | None:
+    if "probs" in rollout.keys():
+        return float(rollout.get("probs")[t].reshape(-1)[action])
+    if "logits" in rollout.keys():
+        return float(rollout.get("logits")[t].float().softmax(-1).reshape(-1)[action])
+    return None
+
+
+def write_video(path, layout, rollout: TensorDictBase, **options) -> EpisodeVideo:
+    """The MP4 of one rollout: every decision with its action (and probability), then the
+    final view; ``options`` go to :class:`EpisodeVideo` (``px``, ``min_height``, ...).
+    Returns the finished video (``frames``, ``last_frame``)."""
+    view = lambda td, t: {key: td.get(key)[t].numpy() for key in ("pixels", "position", "heading")}
+    actions = rollout.get("action").reshape(-1).tolist()
+    with EpisodeVideo(path, layout, **options) as video:
+        for t, action in enumerate(actions):
+            video.add(view(rollout, t), int(action), _action_prob(rollout, t, int(action)))
+        video.add(view(rollout.get("next"), len(actions) - 1))
+    return video
