@@ -4,7 +4,9 @@ For every family the same network (same modules, same weights) is updated two wa
 same run: through this package's TorchRL loss module (TensorDict in, loss_* out) and through
 a hand-written PyTorch forward + loss + backward + Adam step. The two sides alternate one
 update at a time, so machine load hits both alike. Prints updates/s (from median step
-times), samples/s and the ratio (target: loss module >= 0.9x bare).
+times), samples/s and the ratio (target: loss module >= 0.9x bare). The last case is the
+training run's own step (24x64 frames): the pipeline's optimiser (``parts.make_optimiser``,
+fused Adam) against PyTorch's default per-parameter Adam.
 
 Run: ``python benchmarks/bench_losses.py [--seconds S]`` (``make bench`` runs it).
 """
@@ -125,11 +127,32 @@ def _actor_critic_case(loss_cls, ppo: bool):
     return library, bare
 
 
+def optimiser_case():
+    """The run's learner step (24x64 frames, compass, NLL) with the pipeline's optimiser
+    (``parts.make_optimiser``: fused Adam) against PyTorch's default per-parameter Adam loop."""
+    import copy
+
+    from pipeline import parts
+    from pipeline.config import make_config
+
+    cfg = make_config("mindagger", {})
+    policy = make_seed000_policy(in_hw=(24, 64), compass=True)
+    other = copy.deepcopy(policy)
+    td = fake_transitions(BATCH, (24, 64))
+    td["compass"] = torch.nn.functional.normalize(torch.randn(BATCH, 2), dim=-1)
+    loss_a, loss_b = NLLLoss(policy), NLLLoss(other)
+    opt_a = parts.make_optimiser(cfg, loss_a.parameters())
+    opt_b = torch.optim.Adam(loss_b.parameters(), cfg.optim.lr)
+    return (lambda: _step(opt_a, loss_a(td)["loss_nll"]),
+            lambda: _step(opt_b, loss_b(td)["loss_nll"]))
+
+
 CASES = {
     "seed000 CNN + NLLLoss": nll_case,
     "seed000 Q-net + DQNLoss (double)": dqn_case,
     "NavA3C+D1D2 + PPODepthLoss": lambda: _actor_critic_case(PPODepthLoss, ppo=True),
     "NavA3C+D1D2 + A2CDepthLoss": lambda: _actor_critic_case(A2CDepthLoss, ppo=False),
+    "24x64 NLL step, fused vs loop Adam": optimiser_case,
 }
 
 
