@@ -10,8 +10,8 @@ from eval_factories import FixedLogits, LearnerMixture
 
 from pipeline.evaluation import EvalSpec, evaluate_policy
 from pipeline.parts import WorldFactory
-from pipeline.reporting.figures import (REQUIRED, draw_run_figures,
-                              read_metrics, write_metrics_row)
+from pipeline.reporting.figures import (REQUIRED, draw_run_figures, read_metrics, replace_rows,
+                                        write_metrics_row)
 from pipeline.reporting.plot import PALETTE, nice_ticks, tick_label
 
 
@@ -51,6 +51,18 @@ def test_metrics_rows_round_trip_with_the_header_written_once(tmp_path):
     assert metrics["dataset_size"].tolist() == [0, 120, 300]
     assert metrics["success"][:2].tolist() == [0.0, 0.5] and math.isnan(metrics["success"][2])
     assert metrics["note"].tolist() == ["start", "x", "y"]  # extra text column tolerated
+
+
+def test_replace_rows_writes_the_file_whole_and_keeps_the_old_one_on_a_bad_row(tmp_path):
+    path = tmp_path / "episodes.csv"
+    replace_rows(path, [row(0, 0, 0.0), row(4, 10, 0.5)])
+    replace_rows(path, [row(8, 20, 1.0)])  # replaced, not appended
+    assert read_metrics(path)["success"].tolist() == [1.0]
+    with pytest.raises(ValueError, match="missing"):
+        replace_rows(path, [row(1, 1, 0.0), {"runs": 2}])
+    with pytest.raises(ValueError, match="no rows"):
+        replace_rows(path, [])
+    assert read_metrics(path)["success"].tolist() == [1.0]  # the old file stays
 
 
 def test_rows_whose_keys_differ_from_the_header_are_refused(tmp_path):

@@ -96,7 +96,10 @@ def _column(values: list[str]):
 
 def replace_rows(path, rows: list[dict]) -> None:
     """Write ``rows`` (same keys each, :func:`write_metrics_row`'s values) as the CSV at
-    ``path``, replacing it whole: a write cut short leaves the old file and a ``.partial``."""
+    ``path``, replacing it whole: a write cut short leaves the old file and a ``.partial``.
+    No rows is a ``ValueError`` (a CSV needs a header), and the old file stays."""
+    if not rows:
+        raise ValueError(f"no rows to write to {path}")
     path = Path(path)
     partial = path.with_name(path.name + ".partial")
     partial.unlink(missing_ok=True)
