@@ -141,7 +141,7 @@ def _eval(overrides: dict, as_json: bool) -> int:
     options = {EVAL_ALIASES.get(k, k): v for k, v in overrides.items()}
     run = RunDir.read(run_dir, options)
     path = _video_path(run, video)
-    records = [] if table is not None else None
+    records = []  # one small dict per episode, kept whether or not a table was asked for
     metrics = evaluate_run(run, video_path=path, records=records)
     if table is not None:
         from pipeline.reporting.figures import replace_rows
