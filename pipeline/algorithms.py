@@ -64,6 +64,11 @@ class Algorithm:
     'buzzwire' (envs.buzzwire, seed 002's wire)."""
 
 
+#: MinDagger's measured preset (README, "Near misses as well"): alpha falls twice as fast as
+#: seed 000's 0.975 per pass, and the write filter also keeps the states the learner gets right
+#: by a narrow margin; over four seeds on 2 CPUs it kept under 20 % of DAgger's states.
+_MINDAGGER = {"schedule.alpha_decay": 0.95, "replay.keep_margin": 0.6}
+
 _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
              "world.test_suite": "labmaze-static", "nodes.count": 2, "optim.lr": 2.5e-4,
              "optim.lr_final": 1.0, "budget.minutes": 15.0, "eval.episodes": 8}
@@ -107,9 +112,10 @@ _TARGET = {**_TARGET_WORLD, "world.expert": "geodesic"}
 _TARGET_RL = {**_RL_WORLD, **_TARGET_WORLD, "eval.episodes": 1}
 
 ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
-    Algorithm("mindagger", "imitation", "MinDagger (seed 000): alpha = 0.975^t mixture, keep "
-              "the states where learner and pi_t disagree", "seed000", "nll",
-              "alpha-decay", "disagreement"),
+    Algorithm("mindagger", "imitation", "MinDagger (seed 000): alpha = 0.95^t mixture, keep "
+              "the states where learner and pi_t disagree, and those the learner gets right "
+              "with less than 0.6 probability", "seed000", "nll", "alpha-decay", "disagreement",
+              preset=_MINDAGGER),
     Algorithm("dagger", "imitation", "DAgger with beta decay (seed 001): beta0 * 0.95^t, keep "
               "every state", "seed000", "nll", "beta-decay", "all"),
     Algorithm("active-dagger", "imitation", "Deep Active DAgger: pi_t takes over where the "

@@ -166,12 +166,17 @@ def test_world_expert_chooses_who_labels_the_imitation_states():
 def test_replay_keep_options_reach_the_disagreement_filter_of_the_minimal_algorithms():
     from pipeline import parts
 
-    assert parts.schedule_and_filter(make_config("mindagger"))[1].margin == 0.0  # seed 000
+    schedule, keep = parts.schedule_and_filter(make_config("mindagger"))  # the measured preset
+    assert keep.margin == 0.6 and keep.agreeing == 0.0 and schedule.decay == 0.95
+    seed000 = make_config("mindagger", {"alpha_decay": "0.975", "keep_margin": "0"})
+    schedule, keep = parts.schedule_and_filter(seed000)
+    assert keep.margin == 0.0 and schedule.decay == 0.975
+    assert parts.schedule_and_filter(make_config("expert-mindagger"))[1].margin == 0.0
     keep = parts.schedule_and_filter(make_config("expert-mindagger", {"keep_margin": "0.7"}))[1]
     assert keep.margin == 0.7
     keep = parts.schedule_and_filter(make_config("mindagger", {"keep_agreeing": "0.1",
                                                                 "seed": "3"}))[1]
-    assert keep.agreeing == 0.1 and keep.seed == 3 and keep.margin == 0.0
+    assert keep.agreeing == 0.1 and keep.seed == 3 and keep.margin == 0.6
     with pytest.raises(ConfigError, match="applies to"):
         make_config("dagger", {"replay.keep_margin": "0.7"})  # DAgger keeps every state
     with pytest.raises(ConfigError, match="applies to"):
