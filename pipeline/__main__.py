@@ -141,6 +141,7 @@ def _eval(overrides: dict, as_json: bool) -> int:
     options = {EVAL_ALIASES.get(k, k): v for k, v in overrides.items()}
     run = RunDir.read(run_dir, options)
     path = _video_path(run, video)
+    _one_thread()
     records = []  # one small dict per episode, kept whether or not a table was asked for
     metrics = evaluate_run(run, video_path=path, records=records)
     if table is not None:
@@ -152,6 +153,19 @@ def _eval(overrides: dict, as_json: bool) -> int:
     print(json.dumps(json_metrics(metrics), allow_nan=False) if as_json
           else _report(metrics, path))
     return 0
+
+
+def _one_thread() -> None:
+    """Drive with one torch thread, as the in-training evaluator and the agent nodes do, unless
+    the user set ``OMP_NUM_THREADS``. Measured on 2 cores (README): a second thread bought no
+    time on a batch-1 forward but doubled the CPU used, and two evaluations side by side took
+    180 s each on two threads against 13 s on one."""
+    import os
+
+    import torch
+
+    if "OMP_NUM_THREADS" not in os.environ:
+        torch.set_num_threads(1)
 
 
 def _robustness(overrides: dict) -> int:

@@ -247,3 +247,19 @@ def test_per_episode_records_match_the_summary_and_the_seeding_rule():
     assert sum(r["steps"] for r in records) / len(records) == result["episode_length"]
     assert records[1]["steps"] == 20 and records[0]["spl"] > 0.9 and records[1]["spl"] == 0
     assert all(isinstance(r["layout_name"], str) for r in records)
+
+
+def test_pipeline_eval_drives_on_one_torch_thread_unless_the_user_set_omp(monkeypatch):
+    from pipeline.__main__ import _one_thread
+
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        monkeypatch.setenv("OMP_NUM_THREADS", "2")
+        _one_thread()
+        assert torch.get_num_threads() == 2  # the user's choice stands
+        monkeypatch.delenv("OMP_NUM_THREADS")
+        _one_thread()
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
