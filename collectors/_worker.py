@@ -198,23 +198,25 @@ def _alive(pid: int) -> bool:
     return True
 
 
-#: Columns of a node's heartbeat row: env steps in all, steps into the current run, resets.
-STEPS, RUN_STEP, RESETS = 0, 1, 2
-_STEP, _RESET = torch.tensor([1, 1, 0]), torch.tensor([0, 0, 1])
+#: Columns of a node's heartbeat row: env steps in all, steps into the current run, resets, and
+#: when it last moved (``time.monotonic_ns()``: one clock for every process of the host).
+STEPS, RUN_STEP, RESETS, MOVED_NS = 0, 1, 2, 3
+_COLUMNS = 4
+_STEP, _RESET = torch.tensor([1, 1, 0, 0]), torch.tensor([0, 0, 1, 0])
 _MAPPED: dict[tuple[str, int], torch.Tensor] = {}
 
 
 def heartbeat_counts(path: str | Path, num_nodes: int | None = None) -> torch.Tensor:
-    """The heartbeat counters ``[nodes, 3]`` mapped (shared) from the file ``path``.
+    """The heartbeat counters ``[nodes, 4]`` mapped (shared) from the file ``path``.
 
     With ``num_nodes``, the file is made first, of real zero bytes (a node's write into it
     never needs disk space). Env factories reach the workers cloudpickled, which copies
     tensors; a file mapping is shared whatever carries its path.
     """
     if num_nodes is not None:
-        Path(path).write_bytes(bytes(int(num_nodes) * 3 * 8))
+        Path(path).write_bytes(bytes(int(num_nodes) * _COLUMNS * 8))
     size = os.path.getsize(path) // 8
-    return torch.from_file(str(path), shared=True, size=size, dtype=torch.int64).view(-1, 3)
+    return torch.from_file(str(path), shared=True, size=size, dtype=torch.int64).view(-1, _COLUMNS)
 
 
 def _heartbeat_row(path: str, node: int) -> torch.Tensor:
@@ -233,8 +235,8 @@ class NodeStamp(Transform):
         seed: the env seed of this node (reported with failures).
         status_dir: where ``node-<node>.status.json`` is written (``None``: no file).
         heartbeat: the file of the heartbeat counters (:func:`heartbeat_counts`: columns
-            :data:`STEPS`, :data:`RUN_STEP`, :data:`RESETS`) whose row ``node`` this bumps
-            (``None``: none).
+            :data:`STEPS`, :data:`RUN_STEP`, :data:`RESETS`, :data:`MOVED_NS`) whose row
+            ``node`` this bumps (``None``: none).
     """
 
     def __init__(self, node: int, seed: int, status_dir: str | Path | None = None,
@@ -256,7 +258,9 @@ class NodeStamp(Transform):
 
     def _step(self, tensordict, next_tensordict):
         if self.heartbeat is not None:
-            self.beat.add_(_STEP)
+            beat = self.beat
+            beat.add_(_STEP)
+            beat[MOVED_NS] = time.monotonic_ns()
         return self._stamp(next_tensordict)
 
     def _reset(self, tensordict, tensordict_reset):
@@ -266,6 +270,7 @@ class NodeStamp(Transform):
             beat = self.beat
             beat[RUN_STEP] = 0
             beat.add_(_RESET)
+            beat[MOVED_NS] = time.monotonic_ns()
         if self.status_dir is not None:
             write_json(status_path(self.status_dir, self.node), {
                 "node": self.node, "seed": self.seed, "episode": self.episodes - 1,

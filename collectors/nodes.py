@@ -317,13 +317,9 @@ class AgentNodes:
         """The node stalled longest (others may only wait for the lock it holds), killed."""
         if self._closed:
             return None
-        now = time.monotonic()
-        since = {node: self.heartbeat.stalled_since(node, self._owes(node), now)
-                 for node in range(self.num_nodes)}
-        stalled = sorted((t, node) for node, t in since.items() if t is not None)
-        if not stalled:
+        node = self.heartbeat.longest_stalled(self._owes)
+        if node is None:
             return None
-        node = stalled[0][1]
         proc = self._proc(node)
         if proc is not None and _alive(proc):
             proc.kill()  # the kernel frees the dataset lock it may hold; SIGKILL ends SIGSTOP

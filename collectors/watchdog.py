@@ -19,7 +19,7 @@ import signal
 import time
 from pathlib import Path
 
-from collectors._worker import RESETS, RUN_STEP, STEPS, heartbeat_counts
+from collectors._worker import MOVED_NS, RESETS, RUN_STEP, STEPS, heartbeat_counts
 
 #: A node's first step may come this late (spawn, imports, GL set-up on a busy machine) even
 #: when ``stall_seconds`` is smaller.
@@ -81,6 +81,17 @@ class Heartbeat:
             return None
         limit = self.stall_seconds if progress else max(self.stall_seconds, FIRST_STEP_GRACE)
         return self._since[node] if now - self._since[node] > limit else None
+
+    def longest_stalled(self, owes, now: float | None = None) -> int | None:
+        """The stalled node (``owes(node)``: see :meth:`stalled_since`) whose last move came
+        first, or ``None``. Nodes blocked behind a hung one (on the lock it holds) stall too,
+        and the watchdog may first see them all still at one poll; the time each node stamped
+        at its last move, not the poll that saw it, tells which stopped first."""
+        now = time.monotonic() if now is None else now
+        stalled = [node for node in range(len(self._seen))
+                   if self.stalled_since(node, owes(node), now) is not None]
+        return min(stalled, key=lambda node: (int(self.counts[node, MOVED_NS]), node),
+                   default=None)
 
     def reason(self, node: int) -> str:
         return (f"made no progress for {self.stall_seconds:g} s (hung after step "

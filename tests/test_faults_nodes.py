@@ -8,12 +8,15 @@ import signal
 import time
 
 import pytest
+import torch
 from tiny_nets import PixelMeanNet
 
 import envs
 from collectors import (AgentNodeError, AgentNodes, KeepAll, MixturePolicy, make_dataset,
                         make_parts)
+from collectors._worker import MOVED_NS, STEPS
 from collectors.rl_nodes import EvalModePolicy, RLNodes
+from collectors.watchdog import Heartbeat
 from losses import make_egreedy_policy, make_q_network
 from pipeline.parts import WorldFactory
 
@@ -113,3 +116,20 @@ def test_an_rl_learner_waiting_for_a_hung_worker_keeps_its_budget_then_gets_the_
     finally:
         nodes.shutdown()
     assert nodes.heartbeat.steps(0) >= 8  # the worker counted its steps in shared memory
+
+
+def test_the_watchdog_blames_the_node_that_moved_last_first_when_one_poll_sees_several_stalled(
+        tmp_path):
+    """A node blocked behind a hung one stalls too; one poll may see both still. The one whose
+    own stamp of its last move is older is the hung one, whatever its number."""
+    beat = Heartbeat(tmp_path / "heartbeat.bin", 3, stall_seconds=4)
+    t = time.monotonic()
+    beat.counts[:, STEPS] = torch.tensor([40, 30, 50])
+    beat.counts[:, MOVED_NS] = torch.tensor([t - 0.1, t - 0.5, t]).mul(1e9).long()
+    everyone = lambda node: True  # noqa: E731
+    assert beat.longest_stalled(everyone, now=t) is None  # this poll sees them all move
+    beat.counts[2, STEPS] += 1
+    beat.counts[2, MOVED_NS] = int((t + 3) * 1e9)
+    assert beat.longest_stalled(everyone, now=t + 3) is None  # under 4 s
+    assert beat.longest_stalled(everyone, now=t + 5) == 1  # 0 and 1 stalled, 1 stopped first
+    assert beat.longest_stalled(lambda node: node != 1, now=t + 8) == 0  # 1 owes nothing now
