@@ -66,7 +66,8 @@ class Algorithm:
 
 #: MinDagger's measured preset (README, "Near misses as well"): alpha falls twice as fast as
 #: seed 000's 0.975 per pass, and the write filter also keeps the states the learner gets right
-#: by a narrow margin; over four seeds on 2 CPUs it kept under 20 % of DAgger's states.
+#: by a narrow margin; it keeps about 20 % of the states its nodes see (README, cmp24: 20.9 % of
+#: DAgger's states on one night).
 _MINDAGGER = {"schedule.alpha_decay": 0.95, "replay.keep_margin": 0.6}
 
 _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
