@@ -164,6 +164,10 @@ class Net:
     compass: bool = _opt(True, "the network also reads a heading sensor, the (cos, sin) of "
                          "the agent's heading (losses.Compass); false: seed 000's network, "
                          "which sees pixels only", algos=MAZE_IMITATION)
+    input_norm: str = _opt("batch", "how the seed-000 network normalises its input frame: "
+                           "'batch' (batch norm, seed 000) or 'image' (each frame standardised "
+                           "per channel on its own first, then the batch norm)",
+                           choices=("batch", "image"), algos=MAZE_IMITATION)
     jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
                          "batch, factors in [1 - jitter, 1 + jitter] (0 = off)",
                          algos=IMITATION, lo=0, hi=1, hi_open=True)
@@ -372,7 +376,7 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "ray.num_cpus_per_node", "ray.num_gpus_learner")
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
-ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0}
+ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch"}
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
                   "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",

@@ -175,7 +175,8 @@ def network_spec(cfg) -> tuple[str, dict]:
     kind = algorithm(cfg.algo).network
     in_hw = list(observed_size(cfg))
     if kind == "seed000":
-        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "compass": reads_compass(cfg)}
+        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "compass": reads_compass(cfg),
+                      "input_norm": cfg.net.input_norm}
     if kind in ("siamese", "siamese-ac"):
         from envs.targets import load_target_suite
 
@@ -217,7 +218,8 @@ def build_network(kind: str, options: dict) -> nn.Module:
     options = {**options, "in_hw": tuple(options["in_hw"])}
     if kind == "seed000":
         return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0),
-                          compass=options.get("compass", False))
+                          compass=options.get("compass", False),
+                          input_norm=options.get("input_norm", "batch"))
     if kind == "siamese":
         from losses.networks import SiameseTargetNet
 

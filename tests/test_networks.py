@@ -79,6 +79,32 @@ def test_seed000_with_a_compass_reads_it_beside_the_pixels():
         net(px, angle)
 
 
+def test_frame_standardisation_makes_the_network_blind_to_a_floor_of_another_colour():
+    """input_norm='image': a colour shift of one channel over the whole frame (a floor or wall
+    of another tint) leaves the logits unchanged; seed 000's batch norm alone does not."""
+    torch.manual_seed(0)
+    frames = torch.randint(40, 160, (6, 30, 40, 3), dtype=torch.uint8)
+    tinted = frames.clone()
+    tinted[..., 0] += 60  # no overflow: at most 219
+    per_frame = Seed000Net((30, 40), input_norm="image").eval()
+    batch = Seed000Net((30, 40)).eval()
+    batch.load_state_dict(per_frame.state_dict())  # the same weights: no parameters are added
+    torch.testing.assert_close(per_frame(tinted), per_frame(frames), atol=1e-5, rtol=1e-5)
+    assert (batch(tinted) - batch(frames)).abs().max() > 1e-5  # measured 3e-4 (logits ~0.07)
+    with pytest.raises(ValueError, match="input_norm='pixel' is unknown"):
+        Seed000Trunk((30, 40), input_norm="pixel")
+
+
+def test_the_input_norm_option_reaches_the_network_and_old_runs_keep_the_batch_norm():
+    from pipeline import parts
+    from pipeline.config import make_config
+
+    kind, spec = parts.network_spec(make_config("mindagger", {"net.input_norm": "image"}))
+    assert isinstance(parts.build_network(kind, spec).trunk.standardise, reactive.FrameStandardise)
+    old = {k: v for k, v in spec.items() if k != "input_norm"}  # a policy.pt written before it
+    assert isinstance(parts.build_network(kind, old).trunk.standardise, torch.nn.Identity)
+
+
 def test_q_network_shares_trunk_and_writes_torchrl_keys():
     trunk = Seed000Trunk((30, 40))
     policy_net = Seed000Net(trunk=trunk)

@@ -23,6 +23,13 @@ Parameter count for 60x160 input and 4 actions: **284,650** trainable parameters
 running statistics of the batch-norm layers are buffers, not parameters. The count does
 not depend on the input size except through the last kernel (``64 * 128 * kh * kw``).
 
+With ``input_norm="image"`` (not seed 000) each frame is first standardised on its own: every
+channel less its mean over the frame, divided by its standard deviation (plus 0.05), before
+the input batch norm. A floor or wall of an unseen colour then reaches the convolutions as the
+same near-zero background a familiar one does; no parameters are added. It also takes away the
+absolute colour that tells lava and water from the floor: measured with random textures
+(README, 2026-12-21) it multiplied the deaths, so ``"batch"`` stays the default.
+
 Not fixed by the paper, so chosen here and documented as options: ELU after the 64-unit
 layer too (footnote 2: "ELU in each layer"), spatial dropout after every convolution block
 with probability ``dropout`` (default 0.1), convolution biases kept.
@@ -40,6 +47,20 @@ from torchrl.modules import QValueActor
 from losses.networks.pixels import check_layout, pixels_to_nchw, restore_batch
 
 SEED000_CHANNELS = (16, 32, 32, 64, 64)
+#: How the incoming frame is normalised: over the batch (seed 000) or each frame on its own too.
+INPUT_NORMS = ("batch", "image")
+
+
+class FrameStandardise(nn.Module):
+    """Each frame (N, C, H, W) minus its per-channel mean, over its per-channel std + ``eps``."""
+
+    def __init__(self, eps: float = 0.05) -> None:
+        super().__init__()
+        self.eps = float(eps)
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        mean, std = frames.mean((2, 3), keepdim=True), frames.std((2, 3), keepdim=True)
+        return (frames - mean) / (std + self.eps)
 
 
 def last_kernel(in_hw: tuple[int, int], num_convs: int = len(SEED000_CHANNELS)) -> tuple[int, int]:
@@ -74,6 +95,8 @@ class Seed000Trunk(nn.Module):
         batch_norm: batch normalisation of the input and after each convolution (seed 000);
             ``False`` leaves it out (the input stays uint8 scaled to [0, 1]): for actor-critic
             learners, whose nodes act on one state at a time in training mode.
+        input_norm: ``"batch"`` (seed 000) or ``"image"``: each frame standardised on its own
+            first (:class:`FrameStandardise`; module docstring).
     """
 
     def __init__(
@@ -85,10 +108,16 @@ class Seed000Trunk(nn.Module):
         dropout: float = 0.1,
         pixels_layout: str = "channels_last",
         batch_norm: bool = True,
+        input_norm: str = "batch",
     ) -> None:
         super().__init__()
         if not 0.0 <= dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {dropout}.")
+        if input_norm not in INPUT_NORMS:
+            raise ValueError(f"input_norm={input_norm!r} is unknown; use 'batch' (seed 000) or "
+                             "'image' (each frame standardised on its own first)")
+        self.input_norm = input_norm
+        self.standardise = FrameStandardise() if input_norm == "image" else nn.Identity()
         self.in_hw = (int(in_hw[0]), int(in_hw[1]))
         self.pixels_layout = check_layout(pixels_layout)
         self.out_features = out_channels
@@ -103,7 +132,7 @@ class Seed000Trunk(nn.Module):
 
     def forward(self, pixels: torch.Tensor) -> torch.Tensor:
         frames, batch_shape = pixels_to_nchw(pixels, self.pixels_layout, self.in_hw)
-        feats = self.convs(frames).flatten(1)
+        feats = self.convs(self.standardise(frames)).flatten(1)
         return restore_batch(feats, batch_shape)
 
 
@@ -127,6 +156,7 @@ class Seed000Net(nn.Module):
         trunk: an existing :class:`Seed000Trunk` to share (weights are shared, not copied).
         compass: also read the heading sensor ``compass`` (*B, 2) = (cos, sin), joined to the
             trunk's features; ``forward(pixels, compass)`` then needs it.
+        input_norm: passed to :class:`Seed000Trunk` (``"batch"`` or ``"image"``).
     """
 
     def __init__(
@@ -138,9 +168,11 @@ class Seed000Net(nn.Module):
         pixels_layout: str = "channels_last",
         trunk: Seed000Trunk | None = None,
         compass: bool = False,
+        input_norm: str = "batch",
     ) -> None:
         super().__init__()
-        self.trunk = trunk if trunk is not None else Seed000Trunk(in_hw, dropout=dropout, pixels_layout=pixels_layout)
+        self.trunk = trunk if trunk is not None else Seed000Trunk(
+            in_hw, dropout=dropout, pixels_layout=pixels_layout, input_norm=input_norm)
         self.compass = bool(compass)
         self.head = Seed000Head(self.trunk.out_features + 2 * self.compass, num_outputs=num_actions)
 
