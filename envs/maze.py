@@ -39,6 +39,7 @@ class Maze:
                  targets: bool = False):
         self.wall_textures, self.floor_textures = textures.for_mode(texture_mode)
         self.capacity, self.motion = capacity, motion
+        self.texture_names = ("", "")  # (wall, floor) of the loaded episode; set by load()
         self.physics = build_physics(capacity, self.wall_textures, self.floor_textures,
                                      image_size, motion, fovy, targets)
         self._index()
@@ -107,6 +108,8 @@ class Maze:
         model.geom_pos[self._goal] = (*cell_centre(layout.goal, layout.shape[0], CELL), 0.3)
         model.mat_texid[self._mat["wall"], _RGB_ROLE] = self._wall_tex[wall_texture]
         model.mat_texid[self._mat["floor"], _RGB_ROLE] = self._floor_tex[floor_texture]
+        self.texture_names = (self.wall_textures[wall_texture].name,
+                              self.floor_textures[floor_texture].name)
         kinds = {k: i for i, k in enumerate(FLOOR_DYNAMICS)}
         self._dynamics_grid = np.vectorize(lambda g: kinds.get(TILE_KINDS.get(g, "floor"), 0))(grid)
         self._dynamics_table = np.array(list(FLOOR_DYNAMICS.values()))

@@ -159,12 +159,15 @@ def episode_from_rollout(rollout: TensorDictBase) -> Episode:
                    reward_sum=float(nxt.get("reward").double().sum()), collision=collision)
 
 
-def episode_record(episode: Episode, layout: int, name: str, k: int, seed: int) -> dict:
+def episode_record(episode: Episode, layout: int, name: str, k: int, seed: int,
+                   textures: tuple[str, str] = ("", "")) -> dict:
     """One episode as a flat row (``pipeline eval episodes_csv=``): the layout's index in the
-    suite and its name, the episode ``k`` on that layout and its seed, the :class:`Episode`
+    suite and its name, the episode ``k`` on that layout and its seed, the names of its
+    ``wall_texture`` and ``floor_texture`` (empty outside the mazes), the :class:`Episode`
     fields (``return`` for ``reward_sum``), ``spl``, ``path_ratio`` and the ``outcome``:
     ``success``, ``death`` or ``timeout`` (neither: the time limit or the step cap)."""
     row = {"layout": layout, "layout_name": name, "episode": k, "seed": seed,
+           "wall_texture": textures[0], "floor_texture": textures[1],
            "outcome": "success" if episode.success else "death" if episode.death else "timeout"}
     row.update({f.name: getattr(episode, f.name) for f in fields(Episode)})
     row["return"] = row.pop("reward_sum")
@@ -309,8 +312,10 @@ class EvalSession:
                 write_video(video_path, layout if isinstance(layout, Layout) else None, rollout)
             episodes.append(episode_from_rollout(rollout))
             if records is not None:
+                maze = getattr(self.base.task, "maze", None)
                 records.append(episode_record(episodes[-1], index, getattr(layout, "name", ""),
-                                              k, self.episode_seed(index, k)))
+                                              k, self.episode_seed(index, k),
+                                              getattr(maze, "texture_names", ("", ""))))
         return summarise(episodes)
 
     def rollout(self, policy, index: int, seed: int) -> TensorDictBase:

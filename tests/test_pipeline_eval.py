@@ -249,6 +249,27 @@ def test_per_episode_records_match_the_summary_and_the_seeding_rule():
     assert all(isinstance(r["layout_name"], str) for r in records)
 
 
+def test_per_episode_records_name_the_textures_each_episode_was_drawn():
+    """A held-out-texture evaluation writes, per row, the wall and floor it drew: names of
+    the held-out split, drawn again the same from the same seeds (a static world: its one
+    wall and floor)."""
+    from envs import textures
+
+    def names(mode):
+        world = WorldFactory("course-test", mode, {**TINY, "layouts": (CORRIDOR, DEAD_END),
+                                                   "time_limit": 1.0})
+        records, policy = [], forward_policy()
+        evaluate_policy(EvalSpec(world, policy, episodes=3, seed=2), policy().state_dict(),
+                        records=records)
+        return [(r["wall_texture"], r["floor_texture"]) for r in records]
+
+    held = names("heldout")
+    assert {w for w, _ in held} <= {s.name for s in textures.split("wall", "heldout")}
+    assert {f for _, f in held} <= {s.name for s in textures.split("floor", "heldout")}
+    assert len(set(held)) > 1 and names("heldout") == held
+    assert set(names("static")) == {(textures.STATIC_WALL.name, textures.STATIC_FLOOR.name)}
+
+
 def test_pipeline_eval_drives_on_one_torch_thread_unless_the_user_set_omp(monkeypatch):
     from pipeline.__main__ import _one_thread
 
