@@ -48,8 +48,9 @@ class NavConfig:
     """Also return metric depth from the same render pass."""
     textures: str = "static"
     """'static' (fixed wall/floor textures), 'random' (re-drawn every episode from the training
-    split of the pools, 29 wall and 30 floor textures: seed 000's random block types) or
-    'heldout' (re-drawn from the other 9 wall and 10 floor textures, never drawn by 'random')."""
+    split of the pools, 53 wall and 47 floor textures: seed 000's random block types) or
+    'heldout' (re-drawn from the other 9 wall and 8 floor textures, never drawn by 'random');
+    no floor of either has the colour of lava or water (envs.textures)."""
     expert: str = "demo"
     """Which expert fills ``expert_action``: 'demo' (pi_t, follows the layout's single
     demonstration) or 'geodesic' (shortest path to the goal); ``geodesic_action`` always holds

@@ -32,7 +32,7 @@ TOP_DOWN_MAX = 640    # largest top-down picture (off-screen buffer side, pixels
 TILE_KINDS = {LAVA: "lava", WATER: "water", BRIDGE: "bridge", ICE: "ice", MUD: "mud"}
 #: Per floor kind: (traction = actuator gain scale, dry friction in newtons).
 FLOOR_DYNAMICS = {"floor": (1.0, 0.5), "ice": (0.12, 0.0), "mud": (1.0, 12.0), "bridge": (1.0, 0.5)}
-_TILE_COLOURS = {"lava": (1.0, 0.35, 0.05, 1), "water": (0.1, 0.3, 0.85, 1),
+_TILE_COLOURS = {**{name: (*rgb, 1) for name, rgb in textures.HAZARD_RGB.items()},
                  "bridge": (0.55, 0.36, 0.18, 1), "ice": (0.78, 0.92, 1.0, 1),
                  "mud": (0.33, 0.24, 0.14, 1)}
 

@@ -31,9 +31,53 @@ def test_split_is_a_partition_of_the_pool_with_both_sources_in_each_part(kind):
     names = lambda specs: {s.name for s in specs}
     assert names(train).isdisjoint(names(held))
     assert names(train) | names(held) == names(textures.pool(kind))
-    assert len(held) >= 9 and len(train) >= 29
+    assert len(held) >= 8 and len(train) >= 24
     for part in (train, held):  # labmaze images and generated builtins on both sides
         assert any(s.path for s in part) and any(s.builtin for s in part)
+
+
+def test_no_floor_of_either_split_has_the_colour_of_lava_or_water():
+    """The hazards are floor tiles told apart by colour: a floor of their colour would hide
+    them. The rule leaves out labmaze's blue and orange floors, and only floors."""
+    import numpy as np
+
+    from envs.world import _TILE_COLOURS
+
+    for name, rgb in textures.HAZARD_RGB.items():  # the rule measures the colours drawn
+        assert _TILE_COLOURS[name][:3] == rgb
+    floors = textures.split("floor", "random") + textures.split("floor", "heldout")
+    for spec in floors:
+        for rgb in textures.HAZARD_RGB.values():
+            assert np.linalg.norm(textures.mean_rgb(spec) - rgb) >= textures.HAZARD_DISTANCE
+    left_out = {s.name for s in textures._candidates("floor")} - {s.name for s in floors}
+    assert {"floor_style_05_blue", "floor_style_03_orange"} <= left_out
+    assert all(textures.hides_hazard(s) for s in textures._candidates("floor")
+               if s.name in left_out)
+    walls = {s.name for s in textures.pool("wall")}
+    assert {s.name for s in textures._candidates("wall")} <= walls  # no wall left out
+
+
+def test_leaving_hazard_floors_out_keeps_every_other_texture_on_its_side_of_the_split():
+    candidates = textures._candidates("floor")
+    held = {s.name for s in textures.split("floor", "heldout")}
+    for i, spec in enumerate(candidates):
+        if not textures.hides_hazard(spec):
+            assert (spec.name in held) == ((i + 1) % textures.HELDOUT_EVERY == 0)
+
+
+def test_training_also_draws_strong_colours_that_the_heldout_split_never_holds():
+    """The generated textures of both splits are pastel (saturation <= 0.7); training also
+    draws WIDE_COLOURS strong ones per kind, and the held-out split stays as it was."""
+    import colorsys
+
+    for kind in ("wall", "floor"):
+        train, held = textures.split(kind, "random"), textures.split(kind, "heldout")
+        wide = [s for s in train if "_wide_" in s.name]
+        assert len(wide) >= textures.WIDE_COLOURS - 2 and not any("_wide_" in s.name for s in held)
+        assert max(colorsys.rgb_to_hsv(*s.rgb1)[1] for s in wide) > 0.9
+        assert max(colorsys.rgb_to_hsv(*s.rgb1)[1] for s in train
+                   if s.builtin and s not in wide) <= 0.7
+        assert len({s.name for s in train}) == len(train)
 
 
 def test_heldout_textures_are_never_drawn_in_training():
