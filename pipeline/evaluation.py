@@ -10,15 +10,13 @@ does not depend on which other layouts are evaluated.
 
 :class:`EvalSpec` (picklable) says what to evaluate; :func:`evaluate_policy` evaluates in this
 process; :class:`pipeline.evaluator.Evaluator` in a spawned, low-priority process off the
-learner's path.
+learner's path. Weights are loaded and snapshotted by :mod:`pipeline.weights`.
 """
 
 from __future__ import annotations
 
 import copy
-import io
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Callable, Iterator
 
@@ -32,6 +30,7 @@ from collectors._worker import NodeEnvFactory
 from envs.actions import NUM_ACTIONS
 from envs.layout import Layout
 from pipeline.reporting.video import write_video
+from pipeline.weights import load_weights, snapshot_weights  # noqa: F401  (re-exported)
 
 #: Keys of :func:`evaluate_policy`'s result (all floats).
 METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes",
@@ -202,54 +201,6 @@ def summarise(episodes: list[Episode]) -> dict:
             "success_length": mean(e.steps for e in won) if won else math.nan}
 
 
-# -- weights ------------------------------------------------------------------------------
-def _as_mapping(weights) -> dict:
-    if isinstance(weights, TensorDictBase):
-        return dict(weights.flatten_keys(".").items())
-    if not isinstance(weights, Mapping):
-        raise TypeError(f"weights must be a state_dict (a mapping of names to tensors), got "
-                        f"{type(weights).__name__}")
-    return dict(weights)
-
-
-def _prefix_hint(missing: list, unexpected: list) -> str:
-    for short, long, verb in ((unexpected, missing, "lack"), (missing, unexpected, "carry")):
-        if short and len(short) == len(long):
-            prefixes = {l[: len(l) - len(s)] for s, l in zip(short, long) if l.endswith(s)}
-            if len(prefixes) == 1 and "" not in prefixes:
-                return f" The weights {verb} the prefix {prefixes.pop()!r}."
-    return ""
-
-
-def load_weights(policy: torch.nn.Module, weights, strict: bool = True) -> None:
-    """``policy.load_state_dict(weights, strict)`` with an error naming missing/unexpected keys."""
-    weights = _as_mapping(weights)
-    expected = set(policy.state_dict())
-    missing, unexpected = sorted(expected - set(weights)), sorted(set(weights) - expected)
-    if (strict and (missing or unexpected)) or (expected and len(missing) == len(expected)):
-        show = lambda keys: f"{keys[:6]}{' ...' if len(keys) > 6 else ''} ({len(keys)})"
-        raise ValueError(f"the weights do not fit the evaluation policy "
-                         f"{type(policy).__name__}: missing keys {show(missing)}, unexpected "
-                         f"keys {show(unexpected)}.{_prefix_hint(missing, unexpected)} Pass the "
-                         "state_dict() of the module class policy_factory builds (for "
-                         "MixturePolicy: its 'learner.*' entries), not a sub-module's.")
-    try:
-        policy.load_state_dict(weights, strict=strict)
-    except RuntimeError as err:
-        raise ValueError(f"the weights do not fit the evaluation policy "
-                         f"{type(policy).__name__} (shapes differ? build the policy with the "
-                         f"learner's network options): {err}") from err
-
-
-def snapshot_weights(weights) -> bytes:
-    """Detached CPU clones of ``weights``, serialised: the learner may go on training."""
-    state = {k: v.detach().to("cpu", copy=True) if isinstance(v, torch.Tensor) else v
-             for k, v in _as_mapping(weights).items()}
-    buffer = io.BytesIO()
-    torch.save(state, buffer)
-    return buffer.getvalue()
-
-
 # -- in-process evaluation ----------------------------------------------------------------
 class EvalSession:
     """The env and a checked policy of ``spec``, built once; :meth:`run` evaluates weights
@@ -312,11 +263,14 @@ class EvalSession:
                 write_video(video_path, layout if isinstance(layout, Layout) else None, rollout)
             episodes.append(episode_from_rollout(rollout))
             if records is not None:
-                maze = getattr(self.base.task, "maze", None)
-                records.append(episode_record(episodes[-1], index, getattr(layout, "name", ""),
-                                              k, self.episode_seed(index, k),
-                                              getattr(maze, "texture_names", ("", ""))))
+                records.append(self._record(episodes[-1], index, k, layout))
         return summarise(episodes)
+
+    def _record(self, episode: Episode, index: int, k: int, layout) -> dict:
+        """:func:`episode_record` of one episode, with the textures the maze drew for it."""
+        drawn = getattr(getattr(self.base.task, "maze", None), "texture_names", ("", ""))
+        return episode_record(episode, index, getattr(layout, "name", ""), k,
+                              self.episode_seed(index, k), drawn)
 
     def rollout(self, policy, index: int, seed: int) -> TensorDictBase:
         """One episode on layout ``index``, env and torch seeded with ``seed``."""

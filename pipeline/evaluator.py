@@ -18,7 +18,8 @@ from collections.abc import Mapping
 import torch
 
 from collectors._worker import child_environment, die_with_parent, mp_context
-from pipeline.evaluation import EvalSession, EvalSpec, snapshot_weights
+from pipeline.evaluation import EvalSession, EvalSpec
+from pipeline.weights import snapshot_weights
 
 
 class EvaluationError(RuntimeError):
