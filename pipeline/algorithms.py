@@ -169,6 +169,14 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
 )}
 assert tuple(ALGORITHMS) == ALL
 
+#: The values a run of the maze imitation presets with ``world.textures`` other than 'static'
+#: takes where its options do not set them (:func:`pipeline.config.make_config`): with random
+#: textures the network must read geometry, not the few hundred colours it was trained on.
+#: ``net.jitter=0.3``: 258/300 on held-out textures against 255/300 without, seeds 1-3, no
+#: difference measured; adopted by the rule written before the runs (README, "Colour jitter and
+#: random crops on the new pools"). ``ARGS="textures=random net.jitter=0"`` turns it off.
+RANDOM_TEXTURES = {"net.jitter": 0.3}
+
 
 def algorithm(name: str) -> Algorithm:
     """The row of ``name``; a :class:`ConfigError` listing the algorithms otherwise."""

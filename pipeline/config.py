@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-from pipeline.algorithms import ALGORITHMS, algorithm
+from pipeline.algorithms import ALGORITHMS, MAZE_IMITATION, RANDOM_TEXTURES, algorithm
 from pipeline.errors import ConfigError
 from pipeline.options import ABSENT_MEANS, GROUPS, RESUMABLE, Config, options
 
@@ -88,15 +88,27 @@ def preset(algo: str) -> Config:
 
 def make_config(algo: str = "mindagger", overrides: dict | None = None) -> Config:
     """The preset of ``algo`` with ``overrides`` (strings parsed to each leaf's type), checked."""
-    config = preset(algo)
+    config, given = preset(algo), set()
     for key, raw in (overrides or {}).items():
         if key == "algo":
             raise ConfigError("choose the algorithm with --algo (make train ALGO=...), not algo=")
+        given.add(resolve(key, config.algo))
         _set(config, resolve(key, config.algo), raw)
+    _texture_defaults(config, given)
     from pipeline.checks import validate
 
     validate(config)
     return config
+
+
+def _texture_defaults(config: Config, given: set[str]) -> None:
+    """The maze imitation presets' values for random textures (:data:`RANDOM_TEXTURES`), set
+    where ``world.textures`` is not 'static' and the options did not name the key."""
+    if config.algo not in MAZE_IMITATION or config.world.textures == "static":
+        return
+    for key, value in RANDOM_TEXTURES.items():
+        if key not in given:
+            _set(config, key, value)
 
 
 def reopen_config(saved: dict, overrides: dict | None = None, allowed=RESUMABLE,
@@ -160,6 +172,9 @@ def help_text(algo: str) -> str:
         if algo not in algos or key == "algo":
             continue
         lines.append(f"  {key}={config.get(key)!r}: {f.metadata['help']}{_allowed(f)}")
+    if algo in MAZE_IMITATION:
+        given = ", ".join(f"{k}={v!r}" for k, v in RANDOM_TEXTURES.items())
+        lines.append(f"  with world.textures=random or heldout, unless set: {given}")
     return "\n".join(lines)
 
 

@@ -193,3 +193,25 @@ def test_eval_epsilon_reaches_only_the_imitation_evaluation_policy():
     assert parts.PolicyFactory(cfg, "eval").wrap(net).epsilon == 0.1
     assert parts.PolicyFactory(cfg, "nodes").wrap(net).epsilon == 0.0  # the nodes act greedily
     assert parts.PolicyFactory(make_config("mindagger"), "eval").wrap(net).epsilon == 0.0
+
+
+@pytest.mark.parametrize("algo", ["mindagger", "dagger", "bc"])
+def test_random_textures_take_their_own_defaults_unless_set(algo):
+    """A textures=random (or heldout) run of the maze imitation presets takes RANDOM_TEXTURES
+    where its options name nothing; a value the user gives wins; static runs, other families
+    and a resumed run's saved config are untouched."""
+    from pipeline.algorithms import RANDOM_TEXTURES
+    from pipeline.config import reopen_config
+
+    assert RANDOM_TEXTURES["net.jitter"] > 0
+    assert make_config(algo).net.jitter == 0.0
+    for textures in ("random", "heldout"):
+        cfg = make_config(algo, {"textures": textures})
+        assert all(cfg.get(key) == value for key, value in RANDOM_TEXTURES.items())
+    assert make_config(algo, {"textures": "random", "jitter": "0"}).net.jitter == 0.0
+    assert make_config(algo, {"world.textures": "random", "net.jitter": "0.1"}).net.jitter == 0.1
+    saved = make_config(algo, {"textures": "random", "jitter": "0"}).to_dict()
+    assert reopen_config(saved).net.jitter == 0.0  # the saved value, not the textures' default
+    assert "with world.textures=random or heldout, unless set: net.jitter=0.3" in help_text(algo)
+    assert "unless set" not in help_text("target-dagger")
+    assert make_config("target-dagger", {"textures": "random"}).net.jitter == 0.0
