@@ -92,8 +92,8 @@ def make_config(algo: str = "mindagger", overrides: dict | None = None) -> Confi
     for key, raw in (overrides or {}).items():
         if key == "algo":
             raise ConfigError("choose the algorithm with --algo (make train ALGO=...), not algo=")
-        given.add(resolve(key, config.algo))
-        _set(config, resolve(key, config.algo), raw)
+        given.add(full := resolve(key, config.algo))
+        _set(config, full, raw)
     _texture_defaults(config, given)
     from pipeline.checks import validate
 

@@ -169,7 +169,8 @@ class Net:
                            "per channel on its own first, then the batch norm)",
                            choices=("batch", "image"), algos=MAZE_IMITATION)
     jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
-                         "batch, factors in [1 - jitter, 1 + jitter] (0 = off; textures=random: 0.3)",
+                         "batch, factors in [1 - jitter, 1 + jitter] (0 = off; textures=random runs: "
+                         "pipeline.algorithms.RANDOM_TEXTURES)",
                          algos=IMITATION, lo=0, hi=1, hi_open=True)
 
 
