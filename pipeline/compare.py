@@ -12,7 +12,10 @@ them:
   pooled episodes with their Wilson interval, states collected (imitation) or frames (RL) with
   their t-interval, the x at which in-training success first reached ``level`` and, for
   imitation, each variant's states as a ratio of DAgger's (geometric means, with interval);
-* ``comparison.json``: every seed's figures (``null`` where a seed never reached ``level``);
+  below it, the runs whose learner updates ended below 70 % of their variant's median
+  (:func:`pipeline.reporting.seeds.slow_runs`: the host gave them fewer updates in the budget);
+* ``comparison.json``: every seed's figures, its learner ``updates`` among them (``null``
+  where a seed never reached ``level``);
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
   seeds with its 95 % band;
 * per run, ``final-episodes.csv`` (and ``final-episodes-<suite>.csv``): one row per episode of
@@ -263,12 +266,14 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
             run = runs[(v.name, seed)]
             metrics = figures.read_metrics(Path(run["path"]) / "metrics.csv")
             x, y = metrics.get(fam.x), metrics.get("success")
+            updates = metrics.get("learner_updates")
             final = run["final"]
             summary.results.append(stats.SeedResult(
                 seed=seed, successes=int(round(final["successes"])),
                 episodes=int(final["episodes"]),
                 states=float(x[-1]) if x is not None and len(x) else math.nan,
-                to_level=stats.first_reaching(x, y, level) if x is not None else math.nan))
+                to_level=stats.first_reaching(x, y, level) if x is not None else math.nan,
+                updates=float(updates[-1]) if updates is not None and len(updates) else math.nan))
             if x is not None and y is not None:
                 curves[v.name].append((x, y))
         summaries[v.name] = summary
@@ -312,7 +317,22 @@ def comparison_table(summaries: dict, fam: Family, level: float, n_seeds: int) -
                                          [r.states for r in summaries["dagger"].results])
             cells.append(stats.fmt_interval(*share, scale=100, digits=1) + " %")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return head + "\n".join(lines) + "\n" + _verdict(summaries) + "\n"
+    return head + "\n".join(lines) + "\n" + _verdict(summaries) + _slow_notice(summaries) + "\n"
+
+
+def _slow_notice(summaries: dict) -> str:
+    """Names the runs the host ran slower than their siblings: a budget in minutes bought them
+    fewer updates, so their figures mix the method with the machine's speed."""
+    slow = stats.slow_runs(summaries)
+    if not slow:
+        return ""
+    runs = "; ".join(f"{name} seed {seed}: {updates:,.0f} learner updates, "
+                     f"{100 * updates / median:.0f} % of its variant's median ({median:,.0f})"
+                     for name, seed, updates, median in slow)
+    return (f"\nSlow runs (below {100 * stats.SLOW_SHARE:.0f} % of their variant's median learner "
+            f"updates): {runs}. Their budget bought fewer updates than their siblings' (a slow "
+            "spell of the host, another process); to run one again, delete its folder and give "
+            "the same command (the other runs are read back).\n")
 
 
 def _verdict(summaries: dict) -> str:

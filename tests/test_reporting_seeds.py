@@ -64,3 +64,35 @@ def test_summary_table_and_figure_from_finished_runs(tmp_path):
     saved = json.loads((folder / "comparison.json").read_text())
     assert [r["successes"] for r in saved["variants"]["dagger"]] == [72, 70, 78]
     assert (folder / "comparison.png").stat().st_size > 1000
+
+
+def test_slow_runs_are_named_against_their_variants_median(tmp_path):
+    from pipeline.compare import FAMILIES, Variant, write_summary
+    from pipeline.reporting.figures import write_metrics_row
+
+    variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}
+    updates = {"mindagger": (28_000, 29_000, 10_000), "dagger": (27_000, 21_000, 29_000)}
+    for v, counts in updates.items():
+        for seed, count in zip(seeds, counts):
+            path = tmp_path / f"{v}-seed{seed}"
+            write_metrics_row(path / "metrics.csv", {"evaluation": 0, "success": 0.9,
+                                                     "dataset_size": 1000 * (seed + 1),
+                                                     "learner_updates": count})
+            runs[(v, seed)] = {"path": str(path), "final": {"successes": 90, "episodes": 100}}
+    table = (write_summary(tmp_path, FAMILIES["imitation"], variants, seeds, runs)
+             / "comparison.md").read_text()
+    # 10,000 is 36 % of 28,000; dagger's 21,000 is 78 % of its median 27,000: not slow
+    assert "mindagger seed 2: 10,000 learner updates, 36 % of its variant's median (28,000)" in table
+    assert "dagger seed 1" not in table
+    saved = json.loads((tmp_path / "comparison.json").read_text())
+    assert [r["updates"] for r in saved["variants"]["mindagger"]] == [28_000, 29_000, 10_000]
+
+
+def test_slow_runs_skip_variants_it_cannot_judge():
+    one = stats.VariantSummary("a", [stats.SeedResult(0, 1, 2, updates=5.0)])
+    idle = stats.VariantSummary("b", [stats.SeedResult(s, 1, 2, updates=0.0) for s in (0, 1)])
+    unknown = stats.VariantSummary("c", [stats.SeedResult(s, 1, 2) for s in (0, 1)])
+    assert stats.slow_runs({"a": one, "b": idle, "c": unknown}) == []
+    pair = stats.VariantSummary("d", [stats.SeedResult(0, 1, 2, updates=100.0),
+                                      stats.SeedResult(1, 1, 2, updates=20.0)])
+    assert stats.slow_runs({"d": pair}) == [("d", 1, 20.0, 60.0)]

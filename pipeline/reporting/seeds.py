@@ -74,6 +74,8 @@ class SeedResult:
     """States in the dataset at the end (imitation) or env frames collected (RL)."""
     to_level: float = math.nan
     """x (states or frames) of the first in-training evaluation at or above the level."""
+    updates: float = math.nan
+    """Learner updates at the end: what the budget (in minutes) bought on the host."""
 
     @property
     def success(self) -> float:
@@ -99,6 +101,24 @@ class VariantSummary:
 
     def reached(self) -> list[float]:
         return [r.to_level for r in self.results if math.isfinite(r.to_level)]
+
+
+#: A run whose learner updates end below this share of its variant's median ran slower than its
+#: siblings (a slow spell of the host, another process): its figures are not the budget's.
+SLOW_SHARE = 0.7
+
+
+def slow_runs(summaries: dict, share: float = SLOW_SHARE) -> list[tuple[str, int, float, float]]:
+    """(variant, seed, updates, the variant's median) of every run whose learner updates end
+    below ``share`` of its variant's median; variants with fewer than two runs that report
+    updates, or a median of 0 (a variant that trains nothing), are not judged."""
+    out = []
+    for name, summary in summaries.items():
+        known = [r for r in summary.results if math.isfinite(r.updates)]
+        median = float(np.median([r.updates for r in known])) if len(known) >= 2 else 0.0
+        out += [(name, r.seed, r.updates, median) for r in known
+                if median > 0 and r.updates < share * median]
+    return out
 
 
 def first_reaching(x, y, level: float) -> float:
