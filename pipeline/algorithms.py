@@ -66,9 +66,12 @@ class Algorithm:
 
 #: MinDagger's measured preset (README, "Near misses as well"): alpha falls twice as fast as
 #: seed 000's 0.975 per pass, and the write filter also keeps the states the learner gets right
-#: by a narrow margin; it keeps about 20 % of the states its nodes see (README, cmp24: 20.9 % of
-#: DAgger's states on one night).
-_MINDAGGER = {"schedule.alpha_decay": 0.95, "replay.keep_margin": 0.6}
+#: by a narrow margin; it keeps about 20 % of the states its nodes see. Its nodes collect for
+#: 70 % of the budget (DAgger's 80 %), so it collects under 20 % of DAgger's states: README,
+#: "The nodes collecting for 70 % of the budget, again" (cmp29: 290/300 against DAgger's, 18.7 %
+#: of its states; adopted by the rule written before the run; cmp28 did not meet it).
+_MINDAGGER = {"schedule.alpha_decay": 0.95, "replay.keep_margin": 0.6,
+              "nodes.collect_fraction": 0.7}
 
 _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
              "world.test_suite": "labmaze-static", "nodes.count": 2, "optim.lr": 2.5e-4,
@@ -175,7 +178,9 @@ assert tuple(ALGORITHMS) == ALL
 #: ``net.jitter=0.3``: 258/300 on held-out textures against 255/300 without, seeds 1-3, no
 #: difference measured; adopted by the rule written before the runs (README, "Colour jitter and
 #: random crops on the new pools"). ``ARGS="textures=random net.jitter=0"`` turns it off.
-RANDOM_TEXTURES = {"net.jitter": 0.3}
+#: ``nodes.collect_fraction=0.8``: the value the random-texture runs were measured with (the
+#: mindagger preset's 0.7 was measured on static textures only, cmp29).
+RANDOM_TEXTURES = {"net.jitter": 0.3, "nodes.collect_fraction": 0.8}
 
 
 def algorithm(name: str) -> Algorithm:
