@@ -67,9 +67,9 @@ class Algorithm:
 #: MinDagger's measured preset (README, "Near misses as well"): alpha falls twice as fast as
 #: seed 000's 0.975 per pass, and the write filter also keeps the states the learner gets right
 #: by a narrow margin; it keeps about 20 % of the states its nodes see. Its nodes collect for
-#: 70 % of the budget (DAgger's 80 %), so it collects under 20 % of DAgger's states: README,
-#: "The nodes collecting for 70 % of the budget, again" (cmp29: 290/300 against DAgger's, 18.7 %
-#: of its states; adopted by the rule written before the run; cmp28 did not meet it).
+#: 70 % of the budget (DAgger's 80 %): README, "The nodes collecting for 70 % of the budget,
+#: again" (cmp29: 290/300 against DAgger's 295/300, with 18.7 % of its states; adopted by the
+#: rule written before the run; cmp28, two of its runs in a slow spell, did not meet it).
 _MINDAGGER = {"schedule.alpha_decay": 0.95, "replay.keep_margin": 0.6,
               "nodes.collect_fraction": 0.7}
 
