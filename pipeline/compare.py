@@ -12,8 +12,9 @@ them:
   pooled episodes with their Wilson interval, states collected (imitation) or frames (RL) with
   their t-interval, the x at which in-training success first reached ``level`` and, for
   imitation, each variant's states as a ratio of DAgger's (geometric means, with interval);
-  below it, the runs whose learner updates ended below 70 % of their variant's median
-  (:func:`pipeline.reporting.seeds.slow_runs`: the host gave them fewer updates in the budget);
+  below it, the runs whose learner updates ended below ``SLOW_SHARE`` (70 %) of their
+  variant's median (:func:`pipeline.reporting.seeds.slow_runs`: the host gave them fewer
+  updates in the budget);
 * ``comparison.json``: every seed's figures, its learner ``updates`` among them (``null``
   where a seed never reached ``level``);
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
@@ -266,14 +267,12 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
             run = runs[(v.name, seed)]
             metrics = figures.read_metrics(Path(run["path"]) / "metrics.csv")
             x, y = metrics.get(fam.x), metrics.get("success")
-            updates = metrics.get("learner_updates")
             final = run["final"]
             summary.results.append(stats.SeedResult(
                 seed=seed, successes=int(round(final["successes"])),
-                episodes=int(final["episodes"]),
-                states=float(x[-1]) if x is not None and len(x) else math.nan,
+                episodes=int(final["episodes"]), states=_last(metrics, fam.x),
                 to_level=stats.first_reaching(x, y, level) if x is not None else math.nan,
-                updates=float(updates[-1]) if updates is not None and len(updates) else math.nan))
+                updates=_last(metrics, "learner_updates")))
             if x is not None and y is not None:
                 curves[v.name].append((x, y))
         summaries[v.name] = summary
@@ -289,6 +288,12 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
         module, function = fam.report.split(":")
         getattr(importlib.import_module(module), function)(folder, fam, variants, seeds, runs)
     return folder
+
+
+def _last(metrics: dict, column: str) -> float:
+    """The last value of a ``metrics.csv`` column; NaN where the run has none."""
+    values = metrics.get(column)
+    return float(values[-1]) if values is not None and len(values) else math.nan
 
 
 def comparison_table(summaries: dict, fam: Family, level: float, n_seeds: int) -> str:
