@@ -132,8 +132,8 @@ def optimiser_case():
     (``parts.make_optimiser``: fused Adam) against PyTorch's default per-parameter Adam loop."""
     import copy
 
-    from pipeline import parts
-    from pipeline.config import make_config
+    from pipeline.build import parts
+    from pipeline.config.resolve import make_config
 
     cfg = make_config("mindagger", {})
     policy = make_seed000_policy(in_hw=(24, 64), compass=True)

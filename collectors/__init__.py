@@ -11,7 +11,7 @@ Public API:
   :class:`ImitationRecord`, :class:`DatasetStateError` (a missing or damaged saved state);
 * agent nodes — :class:`AgentNodes` / :func:`make_agent_nodes`, :class:`AgentNodeError`;
 * :func:`make_parts` — a (schedule, write filter) pair by part name (seed 000 §5's algorithms
-  are rows of :data:`pipeline.algorithms.ALGORITHMS` naming them).
+  are rows of :data:`pipeline.config.algorithms.ALGORITHMS` naming them).
 """
 
 from collectors.dataset import (ImitationBuffer, ImitationRecord, make_dataset, save_dataset,
@@ -23,7 +23,7 @@ from collectors.policy import MixturePolicy
 from collectors.schedules import (DaggerSchedule, DeepActiveSchedule, ExpertSchedule,
                                   LearnerSchedule, MinDaggerSchedule, Schedule, make_schedule)
 
-#: Write filters by part name (the algorithm table of :mod:`pipeline.algorithms` names them).
+#: Write filters by part name (the algorithm table of :mod:`pipeline.config.algorithms` names them).
 WRITE_FILTERS = {"disagreement": DisagreementFilter, "all": KeepAll, "entropy": EntropyFilter}
 
 

@@ -98,7 +98,7 @@ class Compass(Transform):
     turns it into what a robot's compass (or IMU heading) reads, so a network may take it as an
     input (``net.compass``). The view alone does not say which way a doorway leads: the same
     doorway seen from either side looks alike, and the courses run from the west (spawn) to the
-    east (goal). Under the left-right mirror of :func:`pipeline.augment.mirror_half` (a world
+    east (goal). Under the left-right mirror of :func:`pipeline.build.augment.mirror_half` (a world
     reflected about the east-west axis) the heading becomes its negative, so the sine flips.
 
     Args:

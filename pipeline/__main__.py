@@ -6,7 +6,7 @@
     python -m pipeline compare [key=value ...]
     python -m pipeline robustness RUN=runs/<dir> [fenet=PATH] [layouts=N] [workers=2]
 
-Options are those of :mod:`pipeline.options` (``--algo NAME --help`` lists an algorithm's
+Options are those of :mod:`pipeline.config.options` (``--algo NAME --help`` lists an algorithm's
 options with its defaults). A bad option, a damaged or foreign run file, a run directory in use
 by another process, a broken off-screen GL set-up or too little free space ends the command
 with one line on stderr and exit status 2 before any work starts (no run directory is created,
@@ -22,9 +22,9 @@ import sys
 import time
 from pathlib import Path
 
-from pipeline.algorithms import ALGORITHMS
-from pipeline.errors import ConfigError, RunStopped
-from pipeline.config import help_text, make_config, parse_overrides
+from pipeline.config.algorithms import ALGORITHMS
+from pipeline.config.errors import ConfigError, RunStopped
+from pipeline.config.resolve import help_text, make_config, parse_overrides
 
 #: Short names ``pipeline eval`` takes for its options.
 EVAL_ALIASES = {"suite": "world.test_suite", "textures": "world.test_textures",
@@ -99,7 +99,7 @@ def _damaged_store(err: BaseException) -> bool:
 
 
 def _command(args) -> int:
-    from pipeline.safety import check_rendering
+    from pipeline.runs.safety import check_rendering
 
     overrides = parse_overrides(args.options)
     check_rendering()  # before the options: their checks import the worlds
@@ -108,21 +108,21 @@ def _command(args) -> int:
     if args.command == "robustness":
         return _robustness(overrides)
     if args.command == "compare":
-        from pipeline.compare import compare, compare_options
+        from pipeline.studies.compare import compare, compare_options
 
         options = compare_options(overrides)  # every run is checked before any trains
         print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
         return 0
     run = _open_run(args, overrides)
     print(f"run directory: {run.path}", file=sys.stderr)
-    from pipeline.families import train
+    from pipeline.loops.train import train
 
     print(_format(train(run)))
     return 0
 
 
 def _open_run(args, overrides):
-    from pipeline.rundir import RunDir
+    from pipeline.runs.rundir import RunDir
 
     if args.resume:
         return RunDir.resume(args.resume, overrides, algo=args.algo)
@@ -130,8 +130,8 @@ def _open_run(args, overrides):
 
 
 def _eval(overrides: dict, as_json: bool) -> int:
-    from pipeline.rundir import RunDir
-    from pipeline.trained import evaluate_run
+    from pipeline.runs.rundir import RunDir
+    from pipeline.eval.trained import evaluate_run
 
     run_dir = overrides.pop("RUN", "") or overrides.pop("run", "")
     if not run_dir:
@@ -148,7 +148,7 @@ def _eval(overrides: dict, as_json: bool) -> int:
         from pipeline.reporting.figures import replace_rows
 
         replace_rows(table, records)
-    from pipeline.evaluation import json_metrics
+    from pipeline.eval.session import json_metrics
 
     print(json.dumps(json_metrics(metrics), allow_nan=False) if as_json
           else _report(metrics, path))
@@ -171,7 +171,7 @@ def _one_thread() -> None:
 
 
 def _robustness(overrides: dict) -> int:
-    from pipeline.robustness import markdown, robustness
+    from pipeline.studies.robustness import markdown, robustness
 
     run_dir = overrides.pop("RUN", "") or overrides.pop("run", "")
     unknown = sorted(set(overrides) - {"fenet", "layouts", "workers"})

@@ -26,7 +26,7 @@ class HeldOutEnv:
 
 
 class NavEnvTransforms:
-    """PrevActionReward + the LSTM primers of NavA3C+D1D2 (as pipeline.parts.NavTransforms)."""
+    """PrevActionReward + the LSTM primers of NavA3C+D1D2 (as pipeline.build.parts.NavTransforms)."""
 
     def __init__(self, config: NavNetConfig):
         self.config = config

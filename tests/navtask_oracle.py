@@ -2,7 +2,7 @@
 pipeline module, before evaluation moved onto the TorchRL env and policy module).
 
 It drives :class:`envs.core.NavTask` directly (no TorchRL, no TensorDict policy) with the
-same seeding and metric definitions as :func:`pipeline.evaluation.evaluate_policy`, so the
+same seeding and metric definitions as :func:`pipeline.eval.session.evaluate_policy`, so the
 tests can check that the TorchRL path takes the very same decisions and sums:
 
 * episode ``k`` of layout ``i`` is seeded ``seed + i + k * len(suite)``;

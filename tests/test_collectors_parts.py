@@ -251,9 +251,9 @@ def test_make_parts_pairs_schedules_with_filters_by_part_name():
 
 
 def test_every_algorithm_row_names_parts_that_exist():
-    from pipeline.algorithms import ALGORITHMS
-    from pipeline.config import make_config
-    from pipeline.parts import schedule_and_filter
+    from pipeline.config.algorithms import ALGORITHMS
+    from pipeline.config.resolve import make_config
+    from pipeline.build.parts import schedule_and_filter
 
     for name, row in ALGORITHMS.items():
         if row.family == "imitation":

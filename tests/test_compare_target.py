@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.compare import FAMILIES, compare, compare_options
-from pipeline.compare_target import pool
+from pipeline.studies.compare import FAMILIES, compare, compare_options
+from pipeline.studies.compare_target import pool
 from pipeline.reporting.bars import Bar, draw_bars
 from pipeline.reporting.plot import MARGIN_TOP, PALETTE
 

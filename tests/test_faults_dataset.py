@@ -184,10 +184,10 @@ def test_a_missing_or_damaged_state_file_is_named_never_an_empty_dataset(tmp_pat
 
 
 def test_resume_with_a_missing_state_file_is_a_config_error(tmp_path):
-    from pipeline.config import make_config
-    from pipeline.errors import ConfigError
-    from pipeline.imitation import _open_dataset
-    from pipeline.rundir import RunDir
+    from pipeline.config.resolve import make_config
+    from pipeline.config.errors import ConfigError
+    from pipeline.loops.imitation import _open_dataset
+    from pipeline.runs.rundir import RunDir
 
     run = RunDir(tmp_path, make_config("mindagger", {"image_size": "32x32", "capacity": "100"}))
     make_dataset(tmp_path, SIZE, capacity=100).extend(marked_run(0, 10))

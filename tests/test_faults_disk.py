@@ -12,9 +12,9 @@ import torch
 from test_faults_rundir import args_of, one_line
 
 from pipeline.__main__ import main
-from pipeline.errors import RunStopped
-from pipeline.rundir import release_lock, write_atomic
-from pipeline.safety import stops_on_full_disk
+from pipeline.config.errors import RunStopped
+from pipeline.runs.rundir import release_lock, write_atomic
+from pipeline.runs.safety import stops_on_full_disk
 
 
 @pytest.fixture

@@ -18,7 +18,7 @@ from collectors._worker import MOVED_NS, STEPS
 from collectors.rl_nodes import EvalModePolicy, RLNodes
 from collectors.watchdog import Heartbeat
 from losses import make_egreedy_policy, make_q_network
-from pipeline.parts import WorldFactory
+from pipeline.build.parts import WorldFactory
 
 SIZE = (16, 32)
 ENV = functools.partial(envs.make_env, suite="course-test", image_size=SIZE, depth=False,
@@ -106,7 +106,7 @@ def test_an_rl_learner_waiting_for_a_hung_worker_keeps_its_budget_then_gets_the_
         assert next(b for b in batches if b is not None).numel() == 8  # the worker runs
         os.kill(nodes.collector.procs[0].pid, signal.SIGSTOP)
         budget_end = time.monotonic() + 2
-        for _ in batches:  # the loop of pipeline.rl: a look at its budget at least each 0.5 s
+        for _ in batches:  # the loop of pipeline.loops.rl: a look at its budget at least each 0.5 s
             if time.monotonic() >= budget_end:
                 break
         assert time.monotonic() - budget_end < 1.5  # it stopped at its budget

@@ -19,10 +19,10 @@ from test_pipeline_train import COMMON, FAMILY, tiny_config
 
 from collectors.dataset import dataset_runs, make_dataset
 from pipeline.__main__ import main
-from pipeline import parts
-from pipeline.checks import observed_size
+from pipeline.build import parts
+from pipeline.config.validate import observed_size
 from pipeline.reporting.figures import read_metrics
-from pipeline.rundir import RunDir, release_lock
+from pipeline.runs.rundir import RunDir, release_lock
 
 
 def one_line(capsys, rc, expected_rc, *fragments) -> str:

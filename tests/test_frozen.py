@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
-from pipeline import parts
+from pipeline.build import parts
 from pipeline.reporting.figures import read_metrics
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"

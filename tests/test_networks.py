@@ -96,8 +96,8 @@ def test_frame_standardisation_makes_the_network_blind_to_a_floor_of_another_col
 
 
 def test_the_input_norm_option_reaches_the_network_and_old_runs_keep_the_batch_norm():
-    from pipeline import parts
-    from pipeline.config import make_config
+    from pipeline.build import parts
+    from pipeline.config.resolve import make_config
 
     kind, spec = parts.network_spec(make_config("mindagger", {"net.input_norm": "image"}))
     assert isinstance(parts.build_network(kind, spec).trunk.standardise, reactive.FrameStandardise)

@@ -11,7 +11,7 @@ from envs.experts import TURN_THRESHOLD, CellPolicy
 from envs.layout import parse_layout
 from envs.maze import Maze
 from envs.world import Capacity
-from pipeline.augment import MIRRORED_ACTION, mirror_half, random_shift
+from pipeline.build.augment import MIRRORED_ACTION, mirror_half, random_shift
 
 COURSE = parse_layout("**********\n*S..*.~..*\n*...=.~..*\n*...*.=.G*\n*...*.~..*\n**********")
 
@@ -108,7 +108,7 @@ def test_a_mirrored_view_shows_the_mirrored_maze():
 
 
 def test_colour_jitter_changes_each_view_by_its_own_bounded_factors():
-    from pipeline.augment import colour_jitter
+    from pipeline.build.augment import colour_jitter
 
     pixels, labels, batch = random_batch(40, 200)
     colour_jitter(batch, 0.3, torch.Generator().manual_seed(1))

@@ -9,10 +9,10 @@ from torchrl.envs.utils import check_env_specs
 
 import envs
 from losses import Compass
-from pipeline import parts
-from pipeline.agent import load_agent
-from pipeline.families import train
-from pipeline.rundir import RunDir
+from pipeline.build import parts
+from pipeline.eval.agent import load_agent
+from pipeline.loops.train import train
+from pipeline.runs.rundir import RunDir
 from test_pipeline_train import _agent_matches_policy_file, tiny_config
 
 
@@ -50,8 +50,8 @@ def test_a_compass_run_trains_and_its_agent_reads_the_heading(tmp_path):
 
 
 def test_the_maze_imitation_network_reads_the_compass_unless_told_not_to():
-    from pipeline.config import make_config
-    from pipeline.errors import ConfigError
+    from pipeline.config.resolve import make_config
+    from pipeline.config.errors import ConfigError
 
     assert parts.network_spec(make_config("mindagger", {}))[1]["compass"] is True
     seed000 = make_config("dagger", {"net.compass": "false", "image_size": "16,16"})

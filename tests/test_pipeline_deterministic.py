@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from test_pipeline_train import tiny_config
 
-from pipeline.config import make_config
-from pipeline.errors import ConfigError
-from pipeline.families import train
-from pipeline.rundir import RunDir
+from pipeline.config.resolve import make_config
+from pipeline.config.errors import ConfigError
+from pipeline.loops.train import train
+from pipeline.runs.rundir import RunDir
 
 
 def digest(path) -> str:

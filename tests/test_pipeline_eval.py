@@ -1,4 +1,4 @@
-"""Held-out evaluation's metrics (pipeline.evaluation.evaluate_policy: the TorchRL env + a
+"""Held-out evaluation's metrics (pipeline.eval.session.evaluate_policy: the TorchRL env + a
 TensorDict policy) and its MP4 (pipeline.reporting.video), on tiny hand-written worlds."""
 
 import functools
@@ -12,9 +12,9 @@ from eval_factories import (CycleLogits, FixedLogits, LearnerMixture, MixtureFac
 from torch import nn
 
 from envs.core import NavConfig, NavTask
-from pipeline.evaluation import (METRICS, EvalSession, EvalSpec, episode_from_rollout,
+from pipeline.eval.session import (METRICS, EvalSession, EvalSpec, episode_from_rollout,
                                  evaluate_policy, summarise, write_video)
-from pipeline.parts import WorldFactory
+from pipeline.build.parts import WorldFactory
 from pipeline.reporting.video import read_video
 
 FORWARD, REVERSE, LEFT, RIGHT = range(4)
@@ -36,7 +36,7 @@ def one_torch_thread():
 
 
 def world(layout=None, suite="course-test", textures="static", **extra):
-    """The env factory the harness builds (pipeline.parts.WorldFactory); ``layout``: a
+    """The env factory the harness builds (pipeline.build.parts.WorldFactory); ``layout``: a
     hand-written layout text driven instead of the suite."""
     layouts = {} if layout is None else {"layouts": (layout,)}
     return WorldFactory(suite, textures, {**TINY, **layouts, **extra})

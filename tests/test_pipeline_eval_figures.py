@@ -8,8 +8,8 @@ import pytest
 import torch
 from eval_factories import FixedLogits, LearnerMixture
 
-from pipeline.evaluation import EvalSpec, evaluate_policy
-from pipeline.parts import WorldFactory
+from pipeline.eval.session import EvalSpec, evaluate_policy
+from pipeline.build.parts import WorldFactory
 from pipeline.reporting.figures import (REQUIRED, draw_run_figures, read_metrics, replace_rows,
                                         write_metrics_row)
 from pipeline.reporting.plot import PALETTE, nice_ticks, tick_label

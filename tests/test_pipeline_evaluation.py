@@ -1,5 +1,5 @@
-"""Held-out evaluation through the TorchRL env + policy module (pipeline.evaluation), in this
-process and in its own (pipeline.evaluator.Evaluator), on tiny course-test worlds; the
+"""Held-out evaluation through the TorchRL env + policy module (pipeline.eval.session), in this
+process and in its own (pipeline.eval.process.Evaluator), on tiny course-test worlds; the
 NavTask-driving oracle (navtask_oracle) is the reference of its decisions and sums."""
 
 import math
@@ -15,8 +15,8 @@ from navtask_oracle import RecurrentAgent, evaluate
 
 from envs.core import NavConfig, NavTask, expert_success
 from losses import NavNetConfig, Seed000Net, make_nav_a3c_d1d2
-from pipeline.evaluation import METRICS, EvalSpec, evaluate_policy, load_weights, wilson_interval
-from pipeline.evaluator import EvaluationError, Evaluator
+from pipeline.eval.session import METRICS, EvalSpec, evaluate_policy, load_weights, wilson_interval
+from pipeline.eval.process import EvaluationError, Evaluator
 from pipeline.reporting.video import read_video
 
 

@@ -5,11 +5,11 @@ import math
 import pytest
 
 from pipeline.__main__ import main
-from pipeline.algorithms import ALGORITHMS, ALL, markdown_table
-from pipeline.errors import ConfigError
-from pipeline.config import help_text, make_config, preset
-from pipeline.options import RESUMABLE, options
-from pipeline.rundir import RunDir
+from pipeline.config.algorithms import ALGORITHMS, ALL, markdown_table
+from pipeline.config.errors import ConfigError
+from pipeline.config.resolve import help_text, make_config, preset
+from pipeline.config.options import RESUMABLE, options
+from pipeline.runs.rundir import RunDir
 
 
 @pytest.mark.parametrize("algo", ALL)
@@ -115,8 +115,8 @@ def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypa
     """A config.json written before ``net.compass`` (or ``world.spawn_anywhere``) existed reopens
     with the behaviour it had, even where the default has changed since (its checkpoint and
     dataset have no compass; its nodes spawned at the layout's spawn)."""
-    from pipeline import config as config_module
-    from pipeline.options import ABSENT_MEANS
+    from pipeline.config import resolve as config_module
+    from pipeline.config.options import ABSENT_MEANS
 
     assert set(ABSENT_MEANS) <= set(options())
     saved = make_config("mindagger", {"net.compass": "true"}).to_dict()
@@ -134,7 +134,7 @@ def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypa
 def test_spawn_anywhere_reaches_the_nodes_worlds_only():
     """The nodes' worlds spawn anywhere on the share asked for; the evaluation's never does
     (it starts every course at its spawn), and the other families refuse the option."""
-    from pipeline import parts
+    from pipeline.build import parts
 
     cfg = make_config("mindagger", {"world.spawn_anywhere": 0.25})
     assert parts.env_options(cfg)["spawn_anywhere"] == 0.25
@@ -153,7 +153,7 @@ def test_spawn_anywhere_reaches_the_nodes_worlds_only():
 
 
 def test_world_expert_chooses_who_labels_the_imitation_states():
-    from pipeline import parts
+    from pipeline.build import parts
 
     assert parts.env_options(make_config("mindagger"))["expert"] == "demo"  # pi_t, seed 000
     assert parts.env_options(make_config("dagger", {"expert": "geodesic"}))["expert"] == "geodesic"
@@ -164,7 +164,7 @@ def test_world_expert_chooses_who_labels_the_imitation_states():
 
 
 def test_replay_keep_options_reach_the_disagreement_filter_of_the_minimal_algorithms():
-    from pipeline import parts
+    from pipeline.build import parts
 
     schedule, keep = parts.schedule_and_filter(make_config("mindagger"))  # the measured preset
     assert keep.margin == 0.6 and keep.agreeing == 0.0 and schedule.decay == 0.95
@@ -186,7 +186,7 @@ def test_replay_keep_options_reach_the_disagreement_filter_of_the_minimal_algori
 
 
 def test_eval_epsilon_reaches_only_the_imitation_evaluation_policy():
-    from pipeline import parts
+    from pipeline.build import parts
 
     cfg = make_config("mindagger", {"eval.epsilon": "0.1", "image_size": "16,32"})
     net = parts.build_network(*parts.network_spec(cfg))
@@ -200,8 +200,8 @@ def test_random_textures_take_their_own_defaults_unless_set(algo):
     """A textures=random (or heldout) run of the maze imitation presets takes RANDOM_TEXTURES
     where its options name nothing; a value the user gives wins; static runs, other families
     and a resumed run's saved config are untouched."""
-    from pipeline.algorithms import RANDOM_TEXTURES
-    from pipeline.config import reopen_config
+    from pipeline.config.algorithms import RANDOM_TEXTURES
+    from pipeline.config.resolve import reopen_config
 
     assert RANDOM_TEXTURES["net.jitter"] > 0
     assert make_config(algo).net.jitter == 0.0

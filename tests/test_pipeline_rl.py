@@ -13,7 +13,7 @@ from losses import make_egreedy_policy, make_q_network
 
 from collectors.frame_replay import SCALARS, FrameReplay
 from collectors.rl_nodes import EvalModePolicy, RLNodes
-from pipeline.parts import WorldFactory
+from pipeline.build.parts import WorldFactory
 
 SCALAR_BYTES = sum(torch.empty(0, dtype=d).element_size() for d in SCALARS.values())
 

@@ -8,12 +8,12 @@ import torch
 from tensordict import TensorDict
 
 from envs.actions import TURN_LEFT, TURN_RIGHT
-from pipeline import parts
-from pipeline.augment import mirror_half
-from pipeline.checks import validate
-from pipeline.config import make_config
-from pipeline.errors import ConfigError
-from pipeline.evaluation import Episode, summarise
+from pipeline.build import parts
+from pipeline.build.augment import mirror_half
+from pipeline.config.validate import validate
+from pipeline.config.resolve import make_config
+from pipeline.config.errors import ConfigError
+from pipeline.eval.session import Episode, summarise
 
 
 def target_config(algo="target-dagger", **overrides):

@@ -13,14 +13,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from pipeline import parts
+from pipeline.build import parts
 from pipeline.__main__ import main
-from pipeline.agent import load_agent
-from pipeline.algorithms import ALL, DQN, IMITATION, WIRE
-from pipeline.config import make_config
+from pipeline.eval.agent import load_agent
+from pipeline.config.algorithms import ALL, DQN, IMITATION, WIRE
+from pipeline.config.resolve import make_config
 from pipeline.reporting.figures import read_metrics
-from pipeline.rundir import RunDir
-from pipeline.families import train
+from pipeline.runs.rundir import RunDir
+from pipeline.loops.train import train
 
 COMMON = {"eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
           "minutes": "0", "log.every_updates": "5"}
@@ -180,7 +180,7 @@ def _network_action(network, kind, td) -> int:
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     policy = parts.nav_policy(network)
-    from pipeline.agent import Agent
+    from pipeline.eval.agent import Agent
 
     inputs = Agent(policy)._input(td, 0.0)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -272,7 +272,7 @@ def _has_states(checkpoint: Path) -> bool:
 def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(tmp_path):
     import json
 
-    from pipeline.compare import compare, compare_options
+    from pipeline.studies.compare import compare, compare_options
 
     overrides = {**COMMON, **FAMILY["imitation"], "runs_dir": str(tmp_path), "run_name": "cmp",
                  "learner_updates": "5", "nodes": "1", "eval.video": "false",
@@ -300,8 +300,8 @@ def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(
 
 def test_compare_again_reuses_finished_runs_resumes_cut_off_ones_and_refuses_others(tmp_path,
                                                                                    capsys):
-    from pipeline.compare import compare, compare_options
-    from pipeline.errors import ConfigError
+    from pipeline.studies.compare import compare, compare_options
+    from pipeline.config.errors import ConfigError
 
     def overrides(**extra):
         return {**COMMON, **FAMILY["imitation"], "runs_dir": str(tmp_path), "run_name": "cmp",
@@ -332,7 +332,7 @@ def test_compare_again_reuses_finished_runs_resumes_cut_off_ones_and_refuses_oth
 def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(tmp_path):
     import json
 
-    from pipeline.compare import compare, compare_options
+    from pipeline.studies.compare import compare, compare_options
 
     overrides = {**COMMON, **FAMILY["ac"], "runs_dir": str(tmp_path), "run_name": "rl",
                  "frames": "64", "eval.video": "false", "deterministic": "true",
@@ -349,8 +349,8 @@ def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(t
 
 
 def test_compare_refuses_bad_lists_before_training(tmp_path):
-    from pipeline.compare import compare, compare_options
-    from pipeline.errors import ConfigError
+    from pipeline.studies.compare import compare, compare_options
+    from pipeline.config.errors import ConfigError
 
     with pytest.raises(ConfigError, match="seeds='0,x'"):
         compare_options({"seeds": "0,x"})

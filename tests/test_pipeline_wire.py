@@ -13,9 +13,9 @@ from envs.buzzwire.noise import (PROFILE, blur, gaussian_kernel, motion_kernel,
                                  perturb_features, scaled_size)
 from losses import WireObservation
 from losses.networks import FENet
-from pipeline.config import make_config
-from pipeline.errors import ConfigError
-from pipeline.fenet import accuracy, render_examples
+from pipeline.config.resolve import make_config
+from pipeline.config.errors import ConfigError
+from pipeline.worlds.buzzwire.fenet import accuracy, render_examples
 
 
 def test_gaussian_kernels_are_odd_square_centred_and_normalised():
@@ -134,8 +134,8 @@ def test_wire_options_are_checked_and_the_maze_options_refused():
 
 
 def test_robustness_conditions_per_preset_and_a_missing_fenet_named(tmp_path, capsys):
-    from pipeline.robustness import CONDITIONS, SUITES, evaluations
-    from pipeline.rundir import RunDir
+    from pipeline.studies.robustness import CONDITIONS, SUITES, evaluations
+    from pipeline.runs.rundir import RunDir
 
     runs = {a: RunDir.create(make_config(a, {"runs_dir": str(tmp_path), "run_name": a})).path
             for a in ("wire-dqn-gt", "wire-dqn-ef", "wire-dqn-pixels")}
@@ -159,8 +159,8 @@ def test_robustness_conditions_per_preset_and_a_missing_fenet_named(tmp_path, ca
 
 
 def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
-    from pipeline import parts
-    from pipeline.fenet import load_fenet, save_fenet
+    from pipeline.build import parts
+    from pipeline.worlds.buzzwire.fenet import load_fenet, save_fenet
 
     fenet = FENet((32, 32))
     save_fenet(fenet, {"accuracy": {}}, tmp_path / "fenet.pt")

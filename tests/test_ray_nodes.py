@@ -11,10 +11,10 @@ import torch
 
 from collectors import AgentNodeError, make_dataset
 from collectors.dataset import dataset_runs, stored_bytes_per_state
-from pipeline import parts
-from pipeline.checks import observed_size
-from pipeline.config import make_config
-from pipeline.errors import ConfigError
+from pipeline.build import parts
+from pipeline.config.validate import observed_size
+from pipeline.config.resolve import make_config
+from pipeline.config.errors import ConfigError
 
 ray = pytest.importorskip("ray")
 TINY = {"image_size": "16,32", "time_limit": "2", "nodes.backend": "ray"}
@@ -131,8 +131,8 @@ def test_with_restart_a_killed_or_hung_node_is_replaced_and_no_finished_run_is_l
 
 @pytest.mark.serial
 def test_dqn_trains_on_ray_nodes_with_their_weights_and_lag(tmp_path, local_ray):
-    from pipeline.families import train
-    from pipeline.rundir import RunDir
+    from pipeline.loops.train import train
+    from pipeline.runs.rundir import RunDir
 
     cfg = make_config("dqn", {
         "nodes.backend": "ray", "nodes": "2", "image_size": "24,32", "frames_per_batch": "16",
@@ -154,8 +154,8 @@ def test_dqn_trains_on_ray_nodes_with_their_weights_and_lag(tmp_path, local_ray)
 
 @pytest.mark.serial
 def test_make_train_mindagger_on_ray_nodes_trains_and_checkpoints_their_runs(tmp_path, local_ray):
-    from pipeline.families import train
-    from pipeline.rundir import RunDir
+    from pipeline.loops.train import train
+    from pipeline.runs.rundir import RunDir
 
     cfg = make_config("mindagger", {
         **TINY, "nodes": "1", "batch_size": "16", "min_size": "16", "updates_per_push": "5",

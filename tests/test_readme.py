@@ -26,13 +26,13 @@ def test_readme_shows_the_two_commands():
 
 
 def test_readme_table_of_algorithms_is_the_one_table():
-    from pipeline.algorithms import markdown_table
+    from pipeline.config.algorithms import markdown_table
 
     assert markdown_table() in (ROOT / "README.md").read_text()
 
 
 def test_readme_option_keys_exist():
-    from pipeline.options import GROUPS, options
+    from pipeline.config.options import GROUPS, options
 
     text, known = (ROOT / "README.md").read_text(), set(options())
     group = "|".join(GROUPS)

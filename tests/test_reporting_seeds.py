@@ -44,7 +44,7 @@ def test_first_reaching_and_bands():
 
 
 def test_summary_table_and_figure_from_finished_runs(tmp_path):
-    from pipeline.compare import FAMILIES, Variant, write_summary
+    from pipeline.studies.compare import FAMILIES, Variant, write_summary
     from pipeline.reporting.figures import write_metrics_row
 
     variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}
@@ -67,7 +67,7 @@ def test_summary_table_and_figure_from_finished_runs(tmp_path):
 
 
 def test_slow_runs_are_named_against_their_variants_median(tmp_path):
-    from pipeline.compare import FAMILIES, Variant, write_summary
+    from pipeline.studies.compare import FAMILIES, Variant, write_summary
     from pipeline.reporting.figures import write_metrics_row
 
     variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}

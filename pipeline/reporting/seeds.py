@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.evaluation import wilson_interval
+from pipeline.eval.session import wilson_interval
 
 #: Two-sided 95 % quantiles of Student's t, degrees of freedom 1..30 (beyond: 1.96).
 _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,

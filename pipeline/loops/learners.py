@@ -1,10 +1,10 @@
 """The update rules of the reinforcement-learning family: the algorithm-specific region of
-:func:`pipeline.rl.train`, chosen by the algorithm row's ``loss``.
+:func:`pipeline.loops.rl.train`, chosen by the algorithm row's ``loss``.
 
 A learner owns its network, loss and optimiser. :meth:`learn` takes one worker batch and
 returns the training scalars of the updates it made (``None`` when it only stored the batch);
 :meth:`state` / :meth:`load_state` are its part of the checkpoint (plain data). Every step goes
-through :func:`pipeline.safety.guarded_step` (clipped to ``optim.max_grad_norm``): a batch with a
+through :func:`pipeline.runs.safety.guarded_step` (clipped to ``optim.max_grad_norm``): a batch with a
 non-finite loss or gradient stops the run or, with ``optim.nonfinite=skip``, is dropped.
 
 * :class:`DQNLearner` (``dqn``, seed 002): the batch goes into the frame-once replay; after
@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import torch
 
-from pipeline import parts
-from pipeline.algorithms import algorithm
-from pipeline.safety import check_space, guarded_step
+from pipeline.build import parts
+from pipeline.config.algorithms import algorithm
+from pipeline.runs.safety import check_space, guarded_step
 
 
 class DQNLearner:

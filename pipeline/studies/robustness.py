@@ -1,6 +1,6 @@
 """Seed 002's robustness tables for a trained buzz-wire run (Tables 4.3-4.6).
 
-Each condition re-evaluates the run's ``policy.pt`` (:func:`pipeline.trained.evaluate_run`) on
+Each condition re-evaluates the run's ``policy.pt`` (:func:`pipeline.eval.trained.evaluate_run`) on
 both evaluation suites (``wire-sine-50``, ``wire-multisine-50``), one episode a wire:
 
 =================  ===================================================================
@@ -55,7 +55,7 @@ TABLES = (("4.3 / 4.4: estimated features, with and without feature noise", ("es
 
 def evaluations(run_dir, fenet: str = "", layouts: int = 0) -> list[tuple[str, str, dict]]:
     """(suite, condition, evaluation options) of every evaluation the run gets."""
-    from pipeline.rundir import RunDir
+    from pipeline.runs.rundir import RunDir
 
     config = RunDir.read(run_dir).config
     pixels = config.wire.features == "none"
@@ -77,8 +77,8 @@ def evaluations(run_dir, fenet: str = "", layouts: int = 0) -> list[tuple[str, s
 
 
 def _evaluate(job) -> dict:
-    from pipeline.rundir import RunDir
-    from pipeline.trained import evaluate_run
+    from pipeline.runs.rundir import RunDir
+    from pipeline.eval.trained import evaluate_run
 
     run_dir, options = job
     return evaluate_run(RunDir.read(run_dir, options))
@@ -86,9 +86,9 @@ def _evaluate(job) -> dict:
 
 def robustness(run_dir, fenet: str = "", layouts: int = 0, workers: int = 2) -> dict:
     """Evaluate every condition; write and return ``{"algo", "results": [...]}``."""
-    from pipeline.rundir import RunDir, write_atomic
+    from pipeline.runs.rundir import RunDir, write_atomic
 
-    from pipeline.fenet import require_fenet
+    from pipeline.worlds.buzzwire.fenet import require_fenet
 
     run = RunDir.read(run_dir)  # a bad run, or a missing FENet, fails here before any work
     jobs = evaluations(run_dir, fenet, layouts)

@@ -1,9 +1,9 @@
 """The table of algorithms: each ``ALGO=`` name is a named configuration of parts.
 
-A row names the family whose one loop trains it (``imitation``: :mod:`pipeline.imitation`;
-``rl``: :mod:`pipeline.rl`), the parts that loop composes — the nodes' schedule and the
+A row names the family whose one loop trains it (``imitation``: :mod:`pipeline.loops.imitation`;
+``rl``: :mod:`pipeline.loops.rl`), the parts that loop composes — the nodes' schedule and the
 dataset's write filter (:mod:`collectors`), the network and the loss (:mod:`losses`) — and its
-preset, the option values (:mod:`pipeline.options`) that differ from the defaults. The CLI,
+preset, the option values (:mod:`pipeline.config.options`) that differ from the defaults. The CLI,
 the collectors' parts, ``--help`` and the README's table are all read from here; a new
 algorithm is a new row.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pipeline.errors import ConfigError
+from pipeline.config.errors import ConfigError
 
 #: The imitation family in seed 000's courses (what ``make compare`` compares by default).
 MAZE_IMITATION = ("mindagger", "dagger", "active-dagger", "expert-mindagger", "bc")
@@ -173,7 +173,7 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
 assert tuple(ALGORITHMS) == ALL
 
 #: The values a run of the maze imitation presets with ``world.textures`` other than 'static'
-#: takes where its options do not set them (:func:`pipeline.config.make_config`): with random
+#: takes where its options do not set them (:func:`pipeline.config.resolve.make_config`): with random
 #: textures the network must read geometry, not the few hundred colours it was trained on.
 #: ``net.jitter=0.3``: 258/300 on held-out textures against 255/300 without, seeds 1-3, no
 #: difference measured; adopted by the rule written before the runs (README, "Colour jitter and

@@ -1,13 +1,13 @@
 """The imitation family's one loop (seed 000 Figure 3): MinDagger, DAgger, Deep Active DAgger,
 Expert MinDagger and behaviour cloning.
 
-Algorithms differ only by the parts their row in :data:`pipeline.algorithms.ALGORITHMS` names
+Algorithms differ only by the parts their row in :data:`pipeline.config.algorithms.ALGORITHMS` names
 — the nodes' schedule and the dataset's write filter — never by a copy of this loop. Reading
 order of :func:`train`:
 
 1. build: network, optimiser, NLL loss, dataset (reopened on resume), mixture policy, nodes;
 2. until the budget is spent: check the nodes, one learner update on a dataset sample (cosine
-   learning rate; a non-finite loss or gradient never steps: :func:`pipeline.safety.guarded_step`),
+   learning rate; a non-finite loss or gradient never steps: :func:`pipeline.runs.safety.guarded_step`),
    push the weights every ``optim.updates_per_push`` updates, ``h.step``; after
    ``nodes.collect_fraction`` of the budget the nodes stop and the learner trains on the
    aggregated dataset alone;
@@ -22,13 +22,13 @@ from collectors import make_dataset
 from collectors.dataset import dataset_runs, label_shares, save_dataset
 from collectors.store import DatasetStateError
 from losses import NLLLoss
-from pipeline import parts
-from pipeline.augment import colour_jitter, mirror_half, random_shift
-from pipeline.checks import observed_size
-from pipeline.errors import ConfigError
-from pipeline.harness import Harness
-from pipeline.rundir import RunDir
-from pipeline.safety import guarded_step
+from pipeline.build import parts
+from pipeline.build.augment import colour_jitter, mirror_half, random_shift
+from pipeline.config.validate import observed_size
+from pipeline.config.errors import ConfigError
+from pipeline.loops.harness import Harness
+from pipeline.runs.rundir import RunDir
+from pipeline.runs.safety import guarded_step
 
 
 def train(run: RunDir) -> dict:
@@ -107,7 +107,7 @@ def train(run: RunDir) -> dict:
 
 def _open_dataset(cfg, run: RunDir, write_filter, family: dict | None):
     """The run's dataset, reopened on resume; a missing or damaged state file is a
-    :class:`~pipeline.errors.ConfigError` naming it (never an empty dataset)."""
+    :class:`~pipeline.config.errors.ConfigError` naming it (never an empty dataset)."""
     try:
         return make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
                             capacity=cfg.replay.capacity, seed=cfg.seed,

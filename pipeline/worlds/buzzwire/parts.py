@@ -1,5 +1,5 @@
 """The buzz-wire world's parts (seed 002), built from a config: its env factory, its options
-and the transforms of the DQN's observation conditions. :func:`pipeline.parts.world_factory`
+and the transforms of the DQN's observation conditions. :func:`pipeline.build.parts.world_factory`
 picks them for a buzz-wire run."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ class WireTransforms:
 
     def __call__(self):
         from losses import WireObservation
-        from pipeline.fenet import load_fenet
+        from pipeline.worlds.buzzwire.fenet import load_fenet
 
         torch.set_num_threads(1)  # one env per process: FENet needs no thread pool
         fenet = load_fenet(self.fenet) if self.fenet else None

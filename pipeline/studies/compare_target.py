@@ -19,7 +19,7 @@ import json
 import math
 from pathlib import Path
 
-from pipeline.evaluation import json_metrics, wilson_interval
+from pipeline.eval.session import json_metrics, wilson_interval
 
 #: Seed 001's Table 1 (average trajectory length, steps), for the variant that plays its row.
 SEED_TABLE1 = {"target-random": ("Random Walk", 2744.3),

@@ -2,7 +2,7 @@
 
 Layout::
 
-    config.json          the effective options of the run (pipeline.options)
+    config.json          the effective options of the run (pipeline.config.options)
     metrics.csv          one row per evaluation (pipeline.reporting.figures)
     policy.pt            the network: state dict + what rebuilds it (torch.load weights_only)
     checkpoints/last.pt  one layout for every family: policy, optimiser, counters, family state
@@ -14,13 +14,13 @@ Layout::
     .lock                held (flock) by the one process training the run; holds its pid
 
 :meth:`RunDir.create` starts a run, :meth:`RunDir.resume` continues one (only
-:data:`~pipeline.options.RESUMABLE` options may change; ``config.json`` is rewritten with the
+:data:`~pipeline.config.options.RESUMABLE` options may change; ``config.json`` is rewritten with the
 effective values), :meth:`RunDir.read` opens one read-only (evaluation: nothing is written,
 nothing is locked, so it works while the run trains).
 
 Fail-safe: both writers lock the directory for the life of the process (a second one is refused
 with the holder's pid; the kernel drops the lock of a killed process) and check rendering and
-free space first (:func:`pipeline.safety.preflight`); ``config.json``, checkpoints and
+free space first (:func:`pipeline.runs.safety.preflight`); ``config.json``, checkpoints and
 ``policy.pt`` are written to a temporary file, fsynced and renamed; a resume drops a
 half-written last line of ``metrics.csv`` / ``episodes.csv``; a damaged, foreign or crafted file
 is refused with one :class:`ConfigError` line naming it and the fix.
@@ -38,9 +38,9 @@ from pathlib import Path
 
 import torch
 
-from pipeline.errors import ConfigError
-from pipeline.config import reopen_config
-from pipeline.options import EVAL_OVERRIDES, RESUMABLE, Config
+from pipeline.config.errors import ConfigError
+from pipeline.config.resolve import reopen_config
+from pipeline.config.options import EVAL_OVERRIDES, RESUMABLE, Config
 
 POLICY_FORMAT = "mindagger-policy/1"
 CHECKPOINT_KEYS = ("policy", "optimiser", "counters", "family")
@@ -54,7 +54,7 @@ class RunDir:
     """One run's folder and its files."""
 
     def __init__(self, path: str | Path, config: Config, writable: bool = True):
-        from pipeline.fenet import resolve_fenet
+        from pipeline.worlds.buzzwire.fenet import resolve_fenet
 
         self.path, self.config, self.writable = Path(path), config, writable
         resolve_fenet(config, self.path)
@@ -65,7 +65,7 @@ class RunDir:
 
     @classmethod
     def create(cls, config: Config) -> "RunDir":
-        from pipeline.safety import preflight, stops_on_full_disk
+        from pipeline.runs.safety import preflight, stops_on_full_disk
 
         preflight(config, config.log.runs_dir)  # before any folder is made
         path = _new_folder(config)
@@ -82,7 +82,7 @@ class RunDir:
                algo: str | None = None) -> "RunDir":
         """Continue the run at ``path``; ``algo`` (the command line's ``--algo``, if given)
         must be the run's."""
-        from pipeline.safety import preflight, stops_on_full_disk
+        from pipeline.runs.safety import preflight, stops_on_full_disk
 
         path = Path(path)
         saved = read_config(path)
@@ -101,7 +101,7 @@ class RunDir:
 
     @classmethod
     def read(cls, path: str | Path, overrides: dict | None = None) -> "RunDir":
-        """Open a run read-only: ``overrides`` among :data:`~pipeline.options.EVAL_OVERRIDES`."""
+        """Open a run read-only: ``overrides`` among :data:`~pipeline.config.options.EVAL_OVERRIDES`."""
         config = reopen_config(read_config(path), overrides, EVAL_OVERRIDES,
                                source=str(Path(path) / "config.json"))
         return cls(path, config, writable=False)

@@ -8,7 +8,7 @@
   the run, ``skip`` drops the batch and counts it);
 * :func:`all_finite` — what a checkpoint is checked with before it is written;
 * :func:`stops_on_full_disk` — a full disk (ENOSPC) anywhere in a run becomes one
-  :class:`~pipeline.errors.RunStopped` line naming the run directory.
+  :class:`~pipeline.config.errors.RunStopped` line naming the run directory.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from pipeline.errors import ConfigError, RunStopped
+from pipeline.config.errors import ConfigError, RunStopped
 
 #: Free space a run needs besides its dataset / replay: checkpoints (last, previous and the
 #: temporary one), policy.pt, metrics, figures and videos.
@@ -71,19 +71,19 @@ def check_rendering() -> None:
 def bytes_per_row(config) -> int:
     """Disk bytes of one row of the run's store: a dataset state (imitation), a replay frame
     (DQN); 0 for PPO / A3C, which keep no store."""
-    from pipeline.checks import observed_size
+    from pipeline.config.validate import observed_size
 
     if config.family == "imitation":
         from collectors.dataset import example_record, row_bytes
 
-        from pipeline.parts import dataset_columns
+        from pipeline.build.parts import dataset_columns
 
         return row_bytes(example_record(observed_size(config), **dataset_columns(config)))
-    from pipeline.algorithms import DQN
+    from pipeline.config.algorithms import DQN
 
     if config.algo in DQN:
         from collectors.frame_replay import SCALARS
-        from pipeline.parts import observation_spec
+        from pipeline.build.parts import observation_spec
 
         _, shape, dtype = observation_spec(config)
         size = torch.empty((), dtype=dtype).element_size()
@@ -145,7 +145,7 @@ class NonFinite:
     infinite: ``stop`` raises :class:`RunStopped` before the step, so the weights stay as they
     were; ``skip`` counts it in ``counters["nonfinite_skips"]`` and drops it. A step that makes
     the weights themselves overflow stops the run in either mode and marks them ``tainted``:
-    no checkpoint is written from them (:meth:`pipeline.harness.Harness.checkpoint`)."""
+    no checkpoint is written from them (:meth:`pipeline.loops.harness.Harness.checkpoint`)."""
 
     def __init__(self, mode: str, counters: dict, run_path):
         self.mode, self.counters, self.in_a_row = mode, counters, 0

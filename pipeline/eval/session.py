@@ -9,8 +9,8 @@ of layout ``i`` is seeded ``seed + i + k * len(suite)`` (env and torch), so a la
 does not depend on which other layouts are evaluated.
 
 :class:`EvalSpec` (picklable) says what to evaluate; :func:`evaluate_policy` evaluates in this
-process; :class:`pipeline.evaluator.Evaluator` in a spawned, low-priority process off the
-learner's path. Weights are loaded and snapshotted by :mod:`pipeline.weights`.
+process; :class:`pipeline.eval.process.Evaluator` in a spawned, low-priority process off the
+learner's path. Weights are loaded and snapshotted by :mod:`pipeline.eval.weights`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from collectors._worker import NodeEnvFactory
 from envs.actions import NUM_ACTIONS
 from envs.layout import Layout
 from pipeline.reporting.video import write_video
-from pipeline.weights import load_weights, snapshot_weights  # noqa: F401  (re-exported)
+from pipeline.eval.weights import load_weights, snapshot_weights  # noqa: F401  (re-exported)
 
 #: Keys of :func:`evaluate_policy`'s result (all floats).
 METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes",

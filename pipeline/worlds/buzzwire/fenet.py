@@ -11,7 +11,7 @@ loaded with ``weights_only=True``) plus ``fenet.json`` (the accuracy table).
 
 Command line (the table for a fresh FENet)::
 
-    python -m pipeline.fenet OUT=runs/fenet [minutes=4 images=20000 size=64]
+    python -m pipeline.worlds.buzzwire.fenet OUT=runs/fenet [minutes=4 images=20000 size=64]
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def train_fenet(image_size=(64, 64), *, minutes: float = 4.0, images: int = 20_0
 
 def save_fenet(net, report: dict, path) -> None:
     """``path`` (``fenet.pt``: plain tensors and numbers) and ``fenet.json`` beside it."""
-    from pipeline.rundir import write_atomic
+    from pipeline.runs.rundir import write_atomic
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -133,7 +133,7 @@ def load_fenet(path):
     except Exception as err:  # noqa: BLE001 - any failure means: not a FENet file
         raise ValueError(f"{path} is not a FENet file ({type(err).__name__}: {err}); give the "
                          "fenet.pt of a wire-dqn-ef run or train one with python -m "
-                         "pipeline.fenet OUT=<folder>") from None
+                         "pipeline.worlds.buzzwire.fenet OUT=<folder>") from None
     return net.eval()
 
 
@@ -151,7 +151,7 @@ def table(report: dict) -> str:
 # -- a run's FENet ------------------------------------------------------------------------------
 def observes_fenet(config) -> bool:
     """The run's DQN observes FENet's estimated features (its envs run a FENet)."""
-    from pipeline.algorithms import WIRE
+    from pipeline.config.algorithms import WIRE
 
     return config.algo in WIRE and config.wire.features == "estimated"
 
@@ -173,7 +173,7 @@ def resolve_fenet(config, run_path) -> None:
 def require_fenet(config) -> None:
     """Before evaluating ``config`` (resolved): a ConfigError naming the fix where it observes
     estimated features and its FENet file is missing."""
-    from pipeline.errors import ConfigError
+    from pipeline.config.errors import ConfigError
 
     if not observes_fenet(config) or Path(config.wire.fenet).is_file():
         return
@@ -181,7 +181,7 @@ def require_fenet(config) -> None:
            "wire-dqn-ef" else "the run trained without one")
     raise ConfigError(f"option wire.features='estimated': no FENet at {config.wire.fenet} "
                       f"({why}); give wire.fenet=runs/<a wire-dqn-ef run>/fenet.pt or a FENet "
-                      "made by python -m pipeline.fenet")
+                      "made by python -m pipeline.worlds.buzzwire.fenet")
 
 
 def prepare_fenet(run, log=print) -> None:
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
     args = dict(a.split("=", 1) for a in (sys.argv[1:] if argv is None else argv))
     unknown = sorted(set(args) - {"OUT", "minutes", "images", "size", "seed"})
     if "OUT" not in args or unknown:
-        print("usage: python -m pipeline.fenet OUT=<folder> [minutes=4 images=20000 size=64 "
+        print("usage: python -m pipeline.worlds.buzzwire.fenet OUT=<folder> [minutes=4 images=20000 size=64 "
               f"seed=0]{'; unknown: ' + ', '.join(unknown) if unknown else ''}", file=sys.stderr)
         return 2
     size = int(args.get("size", 64))

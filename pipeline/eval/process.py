@@ -1,5 +1,5 @@
 """Held-out evaluation in its own process: :class:`Evaluator` runs
-:class:`pipeline.evaluation.EvalSession` in a spawned, low-priority process off the learner's
+:class:`pipeline.eval.session.EvalSession` in a spawned, low-priority process off the learner's
 path, one evaluation at a time, on snapshots of the learner's weights.
 """
 
@@ -18,8 +18,8 @@ from collections.abc import Mapping
 import torch
 
 from collectors._worker import child_environment, die_with_parent, mp_context
-from pipeline.evaluation import EvalSession, EvalSpec
-from pipeline.weights import snapshot_weights
+from pipeline.eval.session import EvalSession, EvalSpec
+from pipeline.eval.weights import snapshot_weights
 
 
 class EvaluationError(RuntimeError):

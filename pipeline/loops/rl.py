@@ -1,9 +1,9 @@
 """The reinforcement-learning family's one loop: DQN (seed 002), PPO and A3C (seed 003).
 
-The algorithm row's ``loss`` picks the update rule (:data:`pipeline.learners.LEARNERS`); the
+The algorithm row's ``loss`` picks the update rule (:data:`pipeline.loops.learners.LEARNERS`); the
 loop is the same for all three. Reading order of :func:`train`:
 
-1. build: a wire-dqn-ef run's FENet (:func:`pipeline.fenet.prepare_fenet`, before the
+1. build: a wire-dqn-ef run's FENet (:func:`pipeline.worlds.buzzwire.fenet.prepare_fenet`, before the
    budget), the learner (network, loss, optimiser; DQN's replay), restore, the nodes' policy on
    an acting copy of the network, the collector workers (:class:`collectors.rl_nodes.RLNodes`);
 2. for each worker batch: log finished training episodes (``episodes.csv``), count frames,
@@ -20,12 +20,12 @@ import time
 
 import torch
 
-from pipeline import parts
-from pipeline.algorithms import algorithm
-from pipeline.harness import Harness
-from pipeline.learners import LEARNERS
+from pipeline.build import parts
+from pipeline.config.algorithms import algorithm
+from pipeline.loops.harness import Harness
+from pipeline.loops.learners import LEARNERS
 from pipeline.reporting.episodes import EpisodeLog
-from pipeline.rundir import RunDir
+from pipeline.runs.rundir import RunDir
 
 #: While no worker batch comes, the loop looks at its budget this often (seconds).
 WAIT_SECONDS = 1.0
@@ -33,7 +33,7 @@ WAIT_SECONDS = 1.0
 
 def train(run: RunDir) -> dict:
     """Train the run's reinforcement-learning algorithm until its budget is spent."""
-    from pipeline.fenet import prepare_fenet
+    from pipeline.worlds.buzzwire.fenet import prepare_fenet
 
     prepare_fenet(run)  # a wire-dqn-ef run's own FENet, before its budget starts
     cfg, h = run.config, Harness(run)

@@ -1,4 +1,4 @@
-"""Checks of a whole :class:`~pipeline.options.Config` before any work starts.
+"""Checks of a whole :class:`~pipeline.config.options.Config` before any work starts.
 
 Every leaf that applies to the run's algorithm is checked for its type's sanity (no NaN or
 infinity in any float), its choices and its declared range; then the checks that involve
@@ -15,7 +15,7 @@ import os
 import re
 from pathlib import Path
 
-from pipeline.errors import ConfigError
+from pipeline.config.errors import ConfigError
 
 #: Agent nodes per CPU the check allows (each node renders its own world in a process).
 NODES_PER_CPU = 4
@@ -25,7 +25,7 @@ MAX_NODES = 64
 
 def validate(config) -> None:
     """Raise :class:`ConfigError` for the first bad option of ``config``."""
-    from pipeline.options import options
+    from pipeline.config.options import options
 
     for key, (_, f, algos) in options().items():
         if config.algo in algos:
@@ -114,7 +114,7 @@ def _target_scenes(name: str, key: str) -> tuple:
 def _check_target(config) -> None:
     """Seed 001's protocol: the shortest-path expert labels; a network with one head per
     training scene is evaluated only on those scenes (a scene's id picks its head)."""
-    from pipeline.algorithms import SIAMESE
+    from pipeline.config.algorithms import SIAMESE
 
     w = config.world
     if config.family == "imitation" and w.expert != "geodesic":
@@ -150,7 +150,7 @@ def _wire_suite_size(name: str, key: str) -> int:
 
 
 def _check_world(config) -> None:
-    from pipeline.algorithms import algorithm
+    from pipeline.config.algorithms import algorithm
 
     w, world = config.world, algorithm(config.algo).world
     size = w.image_size
@@ -168,7 +168,7 @@ def _check_world(config) -> None:
 
 
 def _check_wire(config, count: int) -> None:
-    from pipeline.algorithms import algorithm
+    from pipeline.config.algorithms import algorithm
 
     wire, network = config.wire, algorithm(config.algo).network
     if count == 0:
@@ -253,7 +253,7 @@ def _check_learner_gpus(config) -> None:
 
 
 def _check_family(config) -> None:
-    from pipeline.algorithms import DQN, algorithm
+    from pipeline.config.algorithms import DQN, algorithm
 
     if config.family == "rl" and config.algo in DQN:
         r, e = config.replay, config.explore
@@ -274,7 +274,7 @@ def _check_family(config) -> None:
 
 def observed_size(config) -> tuple[int, int]:
     """(H, W) of the pixels the network sees, after the crop (the mazes' only)."""
-    from pipeline.algorithms import MAZE
+    from pipeline.config.algorithms import MAZE
 
     h, w = config.world.image_size
     return (h - h // 2 if config.world.crop_bottom and config.algo in MAZE else h), w

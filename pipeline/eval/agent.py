@@ -3,7 +3,7 @@
 ``load_agent("runs/<dir>")`` reads the run's ``config.json`` and ``policy.pt`` (loaded with
 ``torch.load(..., weights_only=True)``; nothing in the run directory is written), rebuilds the
 network and wraps it in the very policy module the evaluation runs
-(:class:`pipeline.parts.PolicyFactory`, role ``"eval"``). The returned :class:`Agent` keeps
+(:class:`pipeline.build.parts.PolicyFactory`, role ``"eval"``). The returned :class:`Agent` keeps
 what the env's transforms would carry between steps — the LSTM state, the previous action and
 reward, the start-of-episode flag (which also resets the turn-reversal rule) — and reads a
 compass network's (cos, sin) from the observation's ``heading`` (the Gymnasium env returns it
@@ -29,8 +29,8 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pipeline import parts
-from pipeline.rundir import RunDir
+from pipeline.build import parts
+from pipeline.runs.rundir import RunDir
 
 _EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 
@@ -43,7 +43,7 @@ def load_agent(run_dir: str | Path, **overrides) -> "Agent":
     network.load_state_dict(payload["state_dict"])
     factory = parts.PolicyFactory(run.config, "eval")
     policy = factory.wrap(network)
-    from pipeline.fenet import load_fenet, observes_fenet, require_fenet
+    from pipeline.worlds.buzzwire.fenet import load_fenet, observes_fenet, require_fenet
 
     if observes_fenet(run.config):  # a wire-dqn-ef run acts on FENet's features of the image
         require_fenet(run.config)

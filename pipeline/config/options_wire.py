@@ -1,12 +1,12 @@
 """The option groups of seed 002's buzz wire (``wire.*``, ``noise.*``), part of the one option
-tree of :mod:`pipeline.options` (which imports them into :data:`~pipeline.options.GROUPS`)."""
+tree of :mod:`pipeline.config.options` (which imports them into :data:`~pipeline.config.options.GROUPS`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.algorithms import WIRE
-from pipeline.options import _opt  # defined before pipeline.options imports this module
+from pipeline.config.algorithms import WIRE
+from pipeline.config.options import _opt  # defined before pipeline.config.options imports this module
 
 
 @dataclass

@@ -5,11 +5,11 @@ leaf has that name, the bare leaf (``minutes=17``, ``lr=1e-3``, ``textures=rando
 that has a ``count`` leaf also takes the group name itself (``nodes=2`` is ``nodes.count=2``).
 Every leaf declares the algorithms it applies to; setting it for another algorithm is refused
 with a message naming the algorithms it does apply to. Values are parsed to the leaf's type and
-checked against its range before any work starts (:func:`pipeline.config.make_config`);
-every error is a :class:`~pipeline.errors.ConfigError` with a one-line message naming key,
+checked against its range before any work starts (:func:`pipeline.config.resolve.make_config`);
+every error is a :class:`~pipeline.config.errors.ConfigError` with a one-line message naming key,
 value and what is allowed.
 
-The defaults of the dataclasses are MinDagger's; :data:`pipeline.algorithms.ALGORITHMS` holds
+The defaults of the dataclasses are MinDagger's; :data:`pipeline.config.algorithms.ALGORITHMS` holds
 each algorithm's preset (the values that differ), so ``--help`` shows every algorithm's own
 defaults. :data:`RESUMABLE` lists the options a resumed run may change.
 """
@@ -20,7 +20,7 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-from pipeline.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
+from pipeline.config.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
                                  MAZE, MAZE_IMITATION, MAZE_RL, RL, SIAMESE, TARGET, algorithm)
 
 
@@ -32,7 +32,7 @@ def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_op
     return field(default=default, metadata=meta)
 
 
-from pipeline.options_wire import Noise, Wire  # noqa: E402  (its leaves use _opt above)
+from pipeline.config.options_wire import Noise, Wire  # noqa: E402  (its leaves use _opt above)
 
 
 @dataclass
@@ -170,7 +170,7 @@ class Net:
                            choices=("batch", "image"), algos=MAZE_IMITATION)
     jitter: float = _opt(0.0, "random brightness, contrast and channel gain of each view of a "
                          "batch, factors in [1 - jitter, 1 + jitter] (0 = off; textures=random runs: "
-                         "pipeline.algorithms.RANDOM_TEXTURES)",
+                         "pipeline.config.algorithms.RANDOM_TEXTURES)",
                          algos=IMITATION, lo=0, hi=1, hi_open=True)
 
 
@@ -319,9 +319,9 @@ GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes
 @dataclass
 class Config:
     """Every option of a run (see each leaf's help); build it with
-    :func:`pipeline.config.make_config`."""
+    :func:`pipeline.config.resolve.make_config`."""
 
-    algo: str = _opt("mindagger", "algorithm (see pipeline.algorithms)",
+    algo: str = _opt("mindagger", "algorithm (see pipeline.config.algorithms)",
                      choices=tuple(ALGORITHMS))
     seed: int = _opt(0, "run seed: nodes, sampling, network initialisation, evaluation")
     device: str = _opt("auto", "learner device: auto (cuda when available), cpu or cuda",

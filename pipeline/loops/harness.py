@@ -14,9 +14,9 @@ The harness owns what the loops used to repeat: the budget (minutes, agent runs,
 updates), the cosine learning rate, one checkpoint layout (``policy`` + ``optimiser`` +
 ``counters`` + ``family``) and ``policy.pt``, training scalars to the logger every
 ``log.every_updates`` updates, evaluation in its own process on a snapshot of the weights
-(:class:`pipeline.evaluator.Evaluator`: the learner never waits for it), the metrics rows,
-figures and videos, and the progress bar. Fail-safe (:mod:`pipeline.safety`): the loops step
-through :func:`~pipeline.safety.guarded_step` with ``h.nonfinite`` (a finite loss and gradient
+(:class:`pipeline.eval.process.Evaluator`: the learner never waits for it), the metrics rows,
+figures and videos, and the progress bar. Fail-safe (:mod:`pipeline.runs.safety`): the loops step
+through :func:`~pipeline.runs.safety.guarded_step` with ``h.nonfinite`` (a finite loss and gradient
 norm only, ``optim.nonfinite``), a checkpoint holding NaN or infinity is never written, and a
 full disk stops the run with one line while the last checkpoint stays intact.
 """
@@ -30,11 +30,12 @@ import time
 
 import torch
 
-from pipeline import parts, safety
-from pipeline.errors import ConfigError
+from pipeline.build import parts
+from pipeline.runs import safety
+from pipeline.config.errors import ConfigError
 from pipeline.reporting import figures
 from pipeline.reporting.progress import Progress
-from pipeline.rundir import RunDir
+from pipeline.runs.rundir import RunDir
 
 
 def resolve_device(name: str) -> torch.device:
@@ -197,7 +198,7 @@ class Harness:
         own checkpoint state (plain data); ``columns()``: the family's metrics columns;
         ``train_keys``: the training scalars every row reports (their means since the last).
         """
-        from pipeline.evaluator import Evaluator
+        from pipeline.eval.process import Evaluator
 
         self._session = {"nodes": nodes, "policy": policy, "network": network,
                          "optimiser": optimiser, "state": state, "columns": columns,
@@ -292,7 +293,7 @@ class Harness:
         return self._evaluator.submit(weights, tag, video)
 
     def _evaluate_here(self) -> None:
-        from pipeline.evaluation import evaluate_policy
+        from pipeline.eval.session import evaluate_policy
 
         weights = self._session["policy"].state_dict()
         tag, video = self._next_evaluation()
@@ -365,7 +366,7 @@ class Harness:
 
 def evaluation_spec(cfg):
     """What the evaluation process needs: the held-out world and the eval policy."""
-    from pipeline.evaluation import EvalSpec
+    from pipeline.eval.session import EvalSpec
 
     factory = parts.PolicyFactory(cfg, "eval")
     layouts = list(range(cfg.eval.layouts)) if cfg.eval.layouts else None

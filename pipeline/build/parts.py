@@ -1,7 +1,7 @@
 """The parts an algorithm row names, built from a config: worlds, networks, acting policies.
 
 One place builds each part, so the agent nodes, the evaluation process and
-:func:`pipeline.agent.load_agent` all drive the same env (with the same transforms) and the
+:func:`pipeline.eval.agent.load_agent` all drive the same env (with the same transforms) and the
 same TensorDict policy module:
 
 * :class:`WorldFactory` — picklable ``envs.make_env`` factory (+ the family's transforms);
@@ -19,9 +19,9 @@ from torchrl.envs import Compose
 import envs
 from envs.actions import NUM_ACTIONS
 from envs.core import TIME_LIMITS
-from pipeline.algorithms import algorithm
-from pipeline.checks import observed_size
-from pipeline.parts_wire import WireFactory, wire_options, wire_transforms
+from pipeline.config.algorithms import algorithm
+from pipeline.config.validate import observed_size
+from pipeline.worlds.buzzwire.parts import WireFactory, wire_options, wire_transforms
 
 #: Network kinds acting through an epsilon-greedy Q policy (the DQN family).
 Q_NETWORKS = ("nav-q", "seed000-q", "wire-q-features", "wire-q-pixels")
@@ -276,7 +276,7 @@ def init_network(cfg, network: nn.Module) -> None:
 
     if algorithm(cfg.algo).network != "wire-q-pixels" or not cfg.wire.fenet_trunk:
         return
-    from pipeline.fenet import load_fenet
+    from pipeline.worlds.buzzwire.fenet import load_fenet
 
     fenet = load_fenet(cfg.wire.fenet)
     for module in network.modules():

@@ -1,8 +1,8 @@
-"""Reading options into the tree of :mod:`pipeline.options`: keys, values, presets, help.
+"""Reading options into the tree of :mod:`pipeline.config.options`: keys, values, presets, help.
 
 :func:`make_config` is an algorithm's preset with ``key=value`` overrides, every key resolved
 (:func:`resolve`: ``group.leaf``, a bare leaf, or a group name for its ``count``), every value
-parsed to its leaf's type and the whole config checked (:mod:`pipeline.checks`);
+parsed to its leaf's type and the whole config checked (:mod:`pipeline.config.validate`);
 :func:`reopen_config` reads a saved ``config.json`` back with the overrides a resume or an
 evaluation may make; :func:`help_text` is ``--help``'s listing with an algorithm's defaults.
 """
@@ -12,9 +12,9 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-from pipeline.algorithms import ALGORITHMS, MAZE_IMITATION, RANDOM_TEXTURES, algorithm
-from pipeline.errors import ConfigError
-from pipeline.options import ABSENT_MEANS, GROUPS, RESUMABLE, Config, options
+from pipeline.config.algorithms import ALGORITHMS, MAZE_IMITATION, RANDOM_TEXTURES, algorithm
+from pipeline.config.errors import ConfigError
+from pipeline.config.options import ABSENT_MEANS, GROUPS, RESUMABLE, Config, options
 
 
 def resolve(key: str, algo: str) -> str:
@@ -95,7 +95,7 @@ def make_config(algo: str = "mindagger", overrides: dict | None = None) -> Confi
         given.add(full := resolve(key, config.algo))
         _set(config, full, raw)
     _texture_defaults(config, given)
-    from pipeline.checks import validate
+    from pipeline.config.validate import validate
 
     validate(config)
     return config
@@ -138,7 +138,7 @@ def reopen_config(saved: dict, overrides: dict | None = None, allowed=RESUMABLE,
         _set(config, key, value)
     for key, raw in keys.items():
         _set(config, key, raw)
-    from pipeline.checks import validate
+    from pipeline.config.validate import validate
 
     validate(config)
     return config

@@ -3,18 +3,18 @@
 
 from __future__ import annotations
 
-from pipeline import parts
+from pipeline.build import parts
 
 
 def evaluate_run(run, video_path=None, records: list | None = None) -> dict:
-    """Drive the ``policy.pt`` of ``run`` (a :class:`pipeline.rundir.RunDir` read with the
+    """Drive the ``policy.pt`` of ``run`` (a :class:`pipeline.runs.rundir.RunDir` read with the
     evaluation's options) on its config's test suite and textures; returns the evaluation's
-    metrics (:func:`pipeline.evaluation.evaluate_policy`) with ``run``, ``suite`` and
+    metrics (:func:`pipeline.eval.session.evaluate_policy`) with ``run``, ``suite`` and
     ``textures``. A ``records`` list receives one row per episode
-    (:func:`pipeline.evaluation.episode_record`)."""
-    from pipeline.evaluation import evaluate_policy
-    from pipeline.fenet import require_fenet
-    from pipeline.harness import evaluation_spec
+    (:func:`pipeline.eval.session.episode_record`)."""
+    from pipeline.eval.session import evaluate_policy
+    from pipeline.worlds.buzzwire.fenet import require_fenet
+    from pipeline.loops.harness import evaluation_spec
 
     require_fenet(run.config)
     payload = run.load_policy()

@@ -20,10 +20,10 @@ them:
 * ``comparison.png``: in-training success vs states (imitation) or frames (RL), the mean of the
   seeds with its 95 % band;
 * per run, ``final-episodes.csv`` (and ``final-episodes-<suite>.csv``): one row per episode of
-  its final evaluation (:func:`pipeline.evaluation.episode_record`), for reading runs course by
+  its final evaluation (:func:`pipeline.eval.session.episode_record`), for reading runs course by
   course;
 * the family's own report where it has one (target: seed 001's Table 1 and Figure 4,
-  :mod:`pipeline.compare_target`).
+  :mod:`pipeline.studies.compare_target`).
 
 The same command with the same ``log.run_name`` carries on: a run that has its
 ``final-eval.json`` is read back, one cut off before it is resumed, and a run made with other
@@ -39,13 +39,13 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from pipeline.algorithms import AC, MAZE_IMITATION, TARGET
-from pipeline.config import make_config
-from pipeline.errors import ConfigError
-from pipeline.evaluation import json_metrics
+from pipeline.config.algorithms import AC, MAZE_IMITATION, TARGET
+from pipeline.config.resolve import make_config
+from pipeline.config.errors import ConfigError
+from pipeline.eval.session import json_metrics
 from pipeline.reporting import seeds as stats
 from pipeline.reporting.figures import replace_rows
-from pipeline.rundir import RunDir
+from pipeline.runs.rundir import RunDir
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ FAMILIES = {
                               {"budget.minutes": 0, "budget.frames": 2048})),
                      "target-train", 5, "dataset_size",
                      extra_suites=("target-heldout-targets", "target-heldout-scenes"),
-                     report="pipeline.compare_target:write_target_report"),
+                     report="pipeline.studies.compare_target:write_target_report"),
 }
 DEFAULT_ALGOS = {"imitation": MAZE_IMITATION, "rl": ("ppo", "ppo-no-depth"),
                  "target": tuple(v.name for v in FAMILIES["target"].variants)}
@@ -184,8 +184,8 @@ def _check_earlier(path: Path, config) -> None:
     ``log`` options aside): otherwise the comparison would mix two set-ups."""
     if not (path / "config.json").exists():
         return
-    from pipeline.config import reopen_config
-    from pipeline.rundir import read_config
+    from pipeline.config.resolve import reopen_config
+    from pipeline.runs.rundir import read_config
 
     saved = _leaves(reopen_config(read_config(path), source=str(path / "config.json")))
     differ = [f"{key}: {saved.get(key)!r} there, {value!r} now"
@@ -212,7 +212,7 @@ def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
     """Train and evaluate one (variant, seed), reusing what an earlier ``compare`` with the
     same folder left: a run with its final evaluation is read back, a cut-off one resumed;
     an extra suite not yet driven is driven (no training)."""
-    from pipeline.families import train
+    from pipeline.loops.train import train
 
     path = Path(config.log.runs_dir) / config.log.run_name
     final = path / "final-eval.json"
@@ -232,7 +232,7 @@ def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
 def _final_eval(path: Path, suite: str, fam: Family, final_layouts: int, name: str) -> dict:
     """The run's metrics on ``suite`` (read back from ``name`` when an earlier call wrote it);
     ``{"skipped": why}`` where the run's network cannot drive that suite."""
-    from pipeline.trained import evaluate_run
+    from pipeline.eval.trained import evaluate_run
 
     out = path / name
     if out.exists():

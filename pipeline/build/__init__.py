@@ -1,0 +1,1 @@
+"""Building parts from a config: worlds, networks, acting policies, agent nodes, optimiser."""
