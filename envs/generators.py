@@ -19,9 +19,11 @@ import functools
 import labmaze
 import numpy as np
 
-from envs.layout import (APPLE, BRIDGE, FLOOR, GOAL, ICE, LAVA, MUD, SPAWN, WALL, WATER, Layout,
-                         parse_layout)
+from envs.layout import (APPLE, BRIDGE, FLOOR, GOAL, ICE, LAVA, MOVES, MUD, SPAWN, WALL, WATER,
+                         Layout, distance_field, parse_layout)
 from envs.suites import SUITE_DIR, format_suite
+from envs.targets import TargetScene, TargetSpot, format_target_suite, parse_target_suite
+from envs.world import TARGET_KINDS
 
 
 def course(seed: int, rooms: tuple[int, int] = (3, 4), room_length: tuple[int, int] = (3, 5),
@@ -119,9 +121,56 @@ def freeze(names=tuple(SUITE_SEEDS)) -> None:
         print(f"wrote {suite}: {len(layouts)} layouts")
 
 
+# -- seed 001's target scenes ------------------------------------------------------------------------------
+def target_scene(seed: int, size: int = 11, objects: int = 4, name: str = "") -> TargetScene:
+    """A labmaze scene with ``objects`` objects of distinct kinds on wall faces, spread apart
+    (farthest approach cells first); every object is a target (suites pick)."""
+    base = labmaze_layout(seed, height=size, width=size, max_rooms=3, apples=0,
+                          name=name or f"target-{seed}")
+    rng = np.random.default_rng(seed)
+    grid = base.grid
+    walk = base.walkable()
+    candidates = [((r + dr, c + dc), (r, c)) for r, c in base.cells(FLOOR + SPAWN + GOAL)
+                  for dr, dc in MOVES if grid[r + dr, c + dc] == WALL]
+    chosen = [candidates[int(rng.integers(len(candidates)))]]
+    while len(chosen) < objects:
+        dist = distance_field(walk, [approach for _, approach in chosen])
+        best = max(dist[a] for _, a in candidates if all(a != b for _, b in chosen))
+        far = [cand for cand in candidates if dist[cand[1]] == best]
+        chosen.append(far[int(rng.integers(len(far)))])
+    kinds = rng.choice(len(TARGET_KINDS), size=objects, replace=False)
+    spots = tuple(TargetSpot(int(k), wall, approach) for k, (wall, approach) in zip(kinds, chosen))
+    rows = tuple(row.replace(GOAL, FLOOR) for row in base.rows)
+    text = format_target_suite([TargetScene(base, spots, tuple(range(objects)), rows)])
+    return parse_target_suite(text)[0]
+
+
+def with_targets(scene: TargetScene, targets) -> TargetScene:
+    """The same scene with other targets (its layout's goal moved to the first of them)."""
+    targets = tuple(targets)
+    return TargetScene(scene.goal_layout(targets[0], scene.name), scene.spots, targets,
+                       scene.rows)
+
+
+def freeze_target_suites(train_scenes: int = 8, heldout_scenes: int = 4, objects: int = 4) -> dict:
+    """The shipped target suites: ``target-train`` (the first half of each scene's objects
+    as targets), ``target-heldout-targets`` (the same scenes, the other half) and
+    ``target-heldout-scenes`` (other seeds, every object a target)."""
+    train = [target_scene(70_000 + i, objects=objects, name=f"target-scene/{i:03d}")
+             for i in range(train_scenes)]
+    half = objects // 2
+    return {
+        "target-train": [with_targets(s, range(half)) for s in train],
+        "target-heldout-targets": [with_targets(s, range(half, objects)) for s in train],
+        "target-heldout-scenes": [target_scene(80_000 + i, objects=objects,
+                                               name=f"target-heldout-scene/{i:03d}")
+                                  for i in range(heldout_scenes)],
+    }
+
+
+
 def freeze_targets() -> None:
-    """Write seed 001's target suites (:func:`envs.targets.freeze_target_suites`)."""
-    from envs.targets import format_target_suite, freeze_target_suites
+    """Write seed 001's target suites (:func:`freeze_target_suites`)."""
 
     for suite, scenes in freeze_target_suites().items():
         header = (f"suite {suite}: {len(scenes)} scenes, frozen by `python -m envs.generators "

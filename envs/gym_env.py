@@ -23,7 +23,7 @@ from gymnasium import spaces
 
 from envs.actions import NUM_ACTIONS
 from envs.core import NavConfig
-from envs.targets import make_task
+from envs.target_task import make_task
 from envs.world import TARGET_KINDS
 
 #: Observation keys that only the teacher, the evaluator or the reward may use.

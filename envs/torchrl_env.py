@@ -29,7 +29,7 @@ from envs.task_env import TaskEnv
 
 from envs.actions import NUM_ACTIONS
 from envs.core import NavConfig
-from envs.targets import make_task
+from envs.target_task import make_task
 from envs.world import TARGET_KINDS
 
 _FLAGS = ("success", "death", "collision")

@@ -145,7 +145,7 @@ def _eval(overrides: dict, as_json: bool) -> int:
     records = []  # one small dict per episode, kept whether or not a table was asked for
     metrics = evaluate_run(run, video_path=path, records=records)
     if table is not None:
-        from pipeline.reporting.figures import replace_rows
+        from pipeline.runs.files import replace_rows
 
         replace_rows(table, records)
     from pipeline.eval.session import json_metrics

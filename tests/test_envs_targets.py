@@ -5,8 +5,9 @@ import pytest
 
 from envs.core import NavConfig
 from envs.layout import WALL
+from envs.target_task import make_task
 from envs.targets import (KIND_NAMES, TARGET_SUITES, format_target_suite, load_target_suite,
-                          make_task, pair_layouts, parse_target_suite)
+                          pair_layouts, parse_target_suite)
 
 SMALL = {"image_size": (24, 32), "depth": False}
 

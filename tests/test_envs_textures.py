@@ -106,7 +106,7 @@ def test_unknown_texture_mode_names_the_choices():
 def test_a_random_texture_run_trains_on_one_split_and_is_evaluated_on_the_other():
     from pipeline.build import parts
     from pipeline.config.resolve import make_config
-    from pipeline.loops.harness import evaluation_spec
+    from pipeline.eval.spec import evaluation_spec
 
     cfg = make_config("mindagger", {"textures": "random"})
     assert parts.world_factory(cfg).textures == "random"

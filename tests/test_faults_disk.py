@@ -13,7 +13,8 @@ from test_faults_rundir import args_of, one_line
 
 from pipeline.__main__ import main
 from pipeline.config.errors import RunStopped
-from pipeline.runs.rundir import release_lock, write_atomic
+from pipeline.runs.files import write_atomic
+from pipeline.runs.rundir import release_lock
 from pipeline.runs.safety import stops_on_full_disk
 
 

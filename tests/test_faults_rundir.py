@@ -21,7 +21,7 @@ from collectors.dataset import dataset_runs, make_dataset
 from pipeline.__main__ import main
 from pipeline.build import parts
 from pipeline.config.validate import observed_size
-from pipeline.reporting.figures import read_metrics
+from pipeline.runs.files import read_metrics
 from pipeline.runs.rundir import RunDir, release_lock
 
 

@@ -16,7 +16,7 @@ import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
 from pipeline.build import parts
-from pipeline.reporting.figures import read_metrics
+from pipeline.runs.files import read_metrics
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 FROZEN = json.loads((FIXTURES / "presets-0.1.0.json").read_text())

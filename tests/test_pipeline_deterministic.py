@@ -48,7 +48,7 @@ def test_reproducible_mode_refuses_a_clock_budget():
 
 
 def test_nodes_stop_collecting_after_their_share_of_the_budget(tmp_path):
-    from pipeline.reporting.figures import read_metrics
+    from pipeline.runs.files import read_metrics
 
     path = reproduce(tmp_path, "mindagger", "share", **{"nodes.collect_fraction": "0.5",
                                                          "learner_updates": "24",
@@ -61,7 +61,7 @@ def test_nodes_stop_collecting_after_their_share_of_the_budget(tmp_path):
 
 
 def test_rows_say_what_the_dataset_holds(tmp_path):
-    from pipeline.reporting.figures import read_metrics
+    from pipeline.runs.files import read_metrics
 
     path = reproduce(tmp_path, "mindagger", "held", nodes="2", updates_per_turn="2",
                      time_limit="2")

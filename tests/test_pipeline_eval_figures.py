@@ -10,8 +10,8 @@ from eval_factories import FixedLogits, LearnerMixture
 
 from pipeline.eval.session import EvalSpec, evaluate_policy
 from pipeline.build.parts import WorldFactory
-from pipeline.reporting.figures import (REQUIRED, draw_run_figures, read_metrics, replace_rows,
-                                        write_metrics_row)
+from pipeline.reporting.figures import REQUIRED, draw_run_figures
+from pipeline.runs.files import read_metrics, replace_rows, write_metrics_row
 from pipeline.reporting.plot import PALETTE, nice_ticks, tick_label
 
 

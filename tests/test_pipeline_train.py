@@ -18,7 +18,7 @@ from pipeline.__main__ import main
 from pipeline.eval.agent import load_agent
 from pipeline.config.algorithms import ALL, DQN, IMITATION, WIRE
 from pipeline.config.resolve import make_config
-from pipeline.reporting.figures import read_metrics
+from pipeline.runs.files import read_metrics
 from pipeline.runs.rundir import RunDir
 from pipeline.loops.train import train
 

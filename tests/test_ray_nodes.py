@@ -140,7 +140,7 @@ def test_dqn_trains_on_ray_nodes_with_their_weights_and_lag(tmp_path, local_ray)
         "replay.min_size": "32", "batch_size": "16", "learner_updates": "20", "minutes": "0",
         "eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
         "log.every_updates": "5", "runs_dir": str(tmp_path), "run_name": "dqn-ray"})
-    from pipeline.reporting.figures import read_metrics
+    from pipeline.runs.files import read_metrics
 
     run = RunDir.create(cfg)
     row = train(run)

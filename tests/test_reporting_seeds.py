@@ -45,7 +45,7 @@ def test_first_reaching_and_bands():
 
 def test_summary_table_and_figure_from_finished_runs(tmp_path):
     from pipeline.studies.compare import FAMILIES, Variant, write_summary
-    from pipeline.reporting.figures import write_metrics_row
+    from pipeline.runs.files import write_metrics_row
 
     variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}
     for v, scale, hits in (("mindagger", 1_000, (70, 75, 80)), ("dagger", 10_000, (72, 70, 78))):
@@ -68,7 +68,7 @@ def test_summary_table_and_figure_from_finished_runs(tmp_path):
 
 def test_slow_runs_are_named_against_their_variants_median(tmp_path):
     from pipeline.studies.compare import FAMILIES, Variant, write_summary
-    from pipeline.reporting.figures import write_metrics_row
+    from pipeline.runs.files import write_metrics_row
 
     variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}
     updates = {"mindagger": (28_000, 29_000, 10_000), "dagger": (27_000, 21_000, 29_000)}

@@ -21,7 +21,7 @@ from envs.actions import NUM_ACTIONS
 from envs.core import TIME_LIMITS
 from pipeline.config.algorithms import algorithm
 from pipeline.config.validate import observed_size
-from pipeline.worlds.buzzwire.parts import WireFactory, wire_options, wire_transforms
+from pipeline.worlds import hooks
 
 #: Network kinds acting through an epsilon-greedy Q policy (the DQN family).
 Q_NETWORKS = ("nav-q", "seed000-q", "wire-q-features", "wire-q-pixels")
@@ -103,9 +103,9 @@ class WorldFactory:
 def world_factory(cfg, suite: str | None = None, textures: str | None = None):
     """The training world (default) or the world of ``suite`` with ``textures``, with the
     network's transforms (the buzz wire's: with ``suite`` the evaluation's world)."""
-    if algorithm(cfg.algo).world == "buzzwire":
-        return WireFactory(suite or cfg.world.train_suite, wire_options(cfg, suite is not None),
-                           wire_transforms(cfg))
+    world = hooks(cfg)
+    if world.env_factory is not None:  # a world with a factory of its own (the buzz wire)
+        return world.env_factory(cfg, suite, suite is not None)
     kind, options = network_spec(cfg)
     transforms = NavTransforms(options) if kind == "nav-a3c-d1d2" else None
     if options.get("compass"):
@@ -270,18 +270,9 @@ def network_module(kind: str, network: nn.Module):
 
 
 def init_network(cfg, network: nn.Module) -> None:
-    """A learner's start, before any checkpoint is restored: ``wire-dqn-pixels`` with
-    ``wire.fenet_trunk`` takes its trunk from the run's FENet and freezes it."""
-    from losses.networks import PixelQNet
-
-    if algorithm(cfg.algo).network != "wire-q-pixels" or not cfg.wire.fenet_trunk:
-        return
-    from pipeline.worlds.buzzwire.fenet import load_fenet
-
-    fenet = load_fenet(cfg.wire.fenet)
-    for module in network.modules():
-        if isinstance(module, PixelQNet):
-            module.load_trunk(fenet, freeze=True)
+    """A learner's start, before any checkpoint is restored: its world's hook (the buzz wire's
+    ``wire-dqn-pixels`` takes its trunk from the run's FENet, frozen)."""
+    hooks(cfg).init_network(cfg, network)
 
 
 # -- acting policies ----------------------------------------------------------------------------

@@ -20,19 +20,13 @@ import dataclasses
 import json
 from dataclasses import dataclass, field
 
-from pipeline.config.algorithms import (AC, ALGORITHMS, ALL, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
-                                 MAZE, MAZE_IMITATION, MAZE_RL, RL, SIAMESE, TARGET, algorithm)
+from pipeline.config.algorithms import (AC, ALGORITHMS, ALPHA, BETA, DISAGREEMENT, DQN, IMITATION,
+                                        MAZE, MAZE_IMITATION, MAZE_RL, RL, SIAMESE, TARGET,
+                                        algorithm)
 
 
-def _opt(default, help: str, *, choices=None, algos=ALL, lo=None, hi=None, lo_open=False,
-         hi_open=False):
-    """A documented leaf: ``algos`` it applies to, ``choices`` or a range [lo, hi]."""
-    meta = {"help": help, "choices": choices, "algos": tuple(algos), "lo": lo, "hi": hi,
-            "lo_open": lo_open, "hi_open": hi_open}
-    return field(default=default, metadata=meta)
-
-
-from pipeline.config.options_wire import Noise, Wire  # noqa: E402  (its leaves use _opt above)
+from pipeline.config.fields import _opt
+from pipeline.config.options_wire import Noise, Wire
 
 
 @dataclass

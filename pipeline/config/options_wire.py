@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from pipeline.config.algorithms import WIRE
-from pipeline.config.options import _opt  # defined before pipeline.config.options imports this module
+from pipeline.config.fields import _opt
 
 
 @dataclass

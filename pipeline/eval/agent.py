@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from pipeline.build import parts
 from pipeline.runs.rundir import RunDir
+from pipeline.worlds import hooks
 
 _EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 
@@ -42,30 +42,8 @@ def load_agent(run_dir: str | Path, **overrides) -> "Agent":
     network = parts.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])
     factory = parts.PolicyFactory(run.config, "eval")
-    policy = factory.wrap(network)
-    from pipeline.worlds.buzzwire.fenet import load_fenet, observes_fenet, require_fenet
-
-    if observes_fenet(run.config):  # a wire-dqn-ef run acts on FENet's features of the image
-        require_fenet(run.config)
-        policy = EstimatedFeatures(load_fenet(run.config.wire.fenet), policy)
+    policy = hooks(run.config).agent_policy(run.config, factory.wrap(network))
     return Agent(policy, exploration=factory.exploration())
-
-
-class EstimatedFeatures(TensorDictModuleBase):
-    """``policy`` on FENet's ``features`` of the observation's ``pixels``, where the
-    observation holds no ``features`` (a Gymnasium ``mindagger/BuzzWire-v0`` observation); an
-    observation that has them (the run's TorchRL env, with its transforms) is used as it is."""
-
-    def __init__(self, fenet, policy):
-        super().__init__()
-        self.fenet, self.policy = fenet.eval(), policy
-        self.in_keys = ["pixels", *[k for k in policy.in_keys if k != "pixels"]]
-        self.out_keys = [*policy.out_keys, "features"]
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if "features" not in tensordict.keys():
-            tensordict.set("features", self.fenet.predict(tensordict.get("pixels")))
-        return self.policy(tensordict)
 
 
 class Agent:

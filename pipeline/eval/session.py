@@ -29,6 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from collectors._worker import NodeEnvFactory
 from envs.actions import NUM_ACTIONS
 from envs.layout import Layout
+from pipeline.reporting.seeds import wilson_interval
 from pipeline.reporting.video import write_video
 from pipeline.eval.weights import load_weights, snapshot_weights  # noqa: F401  (re-exported)
 
@@ -109,22 +110,6 @@ class Episode:
     def spl(self) -> float:
         longest = max(self.path_length, self.start_distance)
         return float(self.success) * (self.start_distance / longest if longest > 0 else 1.0)
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a success rate ``successes / n`` (95 % for z = 1.96);
-    exactly 0 at 0 successes and exactly 1 at ``n``."""
-    if int(n) < 1:
-        raise ValueError(f"n={n} must be at least 1 (the number of episodes)")
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes={successes} must be in [0, n={n}]")
-    p, z2 = successes / n, z * z
-    denom = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / denom
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return lo, hi
 
 
 def json_metrics(metrics: dict) -> dict:

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from pipeline.build import parts
+from pipeline.worlds import hooks
 
 
 def evaluate_run(run, video_path=None, records: list | None = None) -> dict:
@@ -13,10 +14,9 @@ def evaluate_run(run, video_path=None, records: list | None = None) -> dict:
     ``textures``. A ``records`` list receives one row per episode
     (:func:`pipeline.eval.session.episode_record`)."""
     from pipeline.eval.session import evaluate_policy
-    from pipeline.worlds.buzzwire.fenet import require_fenet
-    from pipeline.loops.harness import evaluation_spec
+    from pipeline.eval.spec import evaluation_spec
 
-    require_fenet(run.config)
+    hooks(run.config).check_trained(run.config)
     payload = run.load_policy()
     network = parts.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])

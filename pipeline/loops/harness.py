@@ -35,7 +35,9 @@ from pipeline.runs import safety
 from pipeline.config.errors import ConfigError
 from pipeline.reporting import figures
 from pipeline.reporting.progress import Progress
+from pipeline.runs.files import write_metrics_row
 from pipeline.runs.rundir import RunDir
+from pipeline.eval.spec import evaluation_spec
 
 
 def resolve_device(name: str) -> torch.device:
@@ -324,7 +326,7 @@ class Harness:
         if self.config.deterministic:  # the clock differs between two runs of one seed
             for key in CLOCK_COLUMNS:
                 row.pop(key, None)
-        figures.write_metrics_row(self.run.metrics_csv, row)
+        write_metrics_row(self.run.metrics_csv, row)
         self._log_row(row)
         figures.draw_family_figures(self.run.path, self.config.family)
         self.last_row = row
@@ -364,19 +366,5 @@ class Harness:
             loggers.log_video(self._logger, "eval/video", video, step)
 
 
-def evaluation_spec(cfg):
-    """What the evaluation process needs: the held-out world and the eval policy."""
-    from pipeline.eval.session import EvalSpec
-
-    factory = parts.PolicyFactory(cfg, "eval")
-    layouts = list(range(cfg.eval.layouts)) if cfg.eval.layouts else None
-    world = parts.world_factory(cfg, cfg.world.test_suite, parts.test_textures(cfg))
-    return EvalSpec(env_factory=world,
-                    policy_factory=factory, layouts=layouts, episodes=cfg.eval.episodes,
-                    seed=cfg.seed + EVAL_SEED, exploration=factory.exploration())
-
-
 #: Columns of a metrics row read off the clock (left out by the reproducible mode).
 CLOCK_COLUMNS = ("wall_seconds", "eval_seconds", "frames_per_second")
-#: Evaluation episodes are seeded from here (+ run seed), apart from the nodes' seeds.
-EVAL_SEED = 10_000

@@ -26,6 +26,7 @@ from pipeline.loops.harness import Harness
 from pipeline.loops.learners import LEARNERS
 from pipeline.reporting.episodes import EpisodeLog
 from pipeline.runs.rundir import RunDir
+from pipeline.worlds import hooks
 
 #: While no worker batch comes, the loop looks at its budget this often (seconds).
 WAIT_SECONDS = 1.0
@@ -33,9 +34,7 @@ WAIT_SECONDS = 1.0
 
 def train(run: RunDir) -> dict:
     """Train the run's reinforcement-learning algorithm until its budget is spent."""
-    from pipeline.worlds.buzzwire.fenet import prepare_fenet
-
-    prepare_fenet(run)  # a wire-dqn-ef run's own FENet, before its budget starts
+    hooks(run.config).before_budget(run, print)  # e.g. a wire-dqn-ef run's own FENet
     cfg, h = run.config, Harness(run)
     learner = LEARNERS[algorithm(cfg.algo).loss](cfg, h, run.path)
     family = h.restore(learner.network, learner.optimiser)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from pipeline.reporting import figures
+from pipeline.runs.files import read_metrics, write_metrics_row
 
 
 class EpisodeLog:
@@ -24,7 +24,7 @@ class EpisodeLog:
         self._window: list[tuple[float, int, bool]] = []
         self._partial: dict[int, list[float]] = {}
         if path.exists():  # a resumed run: the curve so far is on disk
-            self.returns = [float(r) for r in figures.read_metrics(path).get("return", [])]
+            self.returns = [float(r) for r in read_metrics(path).get("return", [])]
 
     def add(self, batch, frames_before: int) -> None:
         node = int(batch.get("node_id")[0])
@@ -42,7 +42,7 @@ class EpisodeLog:
     def _finish(self, frames, node, total, length, success) -> None:
         self.returns.append(total)
         self._window.append((total, length, success))
-        figures.write_metrics_row(self.path, {"frames": frames, "node": node, "return": total,
+        write_metrics_row(self.path, {"frames": frames, "node": node, "return": total,
                                               "length": length, "success": int(success)})
 
     def window(self) -> dict:

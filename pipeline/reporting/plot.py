@@ -46,7 +46,7 @@ def save_png(path, image: np.ndarray) -> Path:
     ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image[..., ::-1]))
     if not ok:
         raise OSError(f"could not encode {path} as PNG")
-    from pipeline.runs.rundir import write_atomic
+    from pipeline.runs.files import write_atomic
 
     write_atomic(path, encoded.tobytes())
     return path

@@ -41,6 +41,8 @@ import torch
 from pipeline.config.errors import ConfigError
 from pipeline.config.resolve import reopen_config
 from pipeline.config.options import EVAL_OVERRIDES, RESUMABLE, Config
+from pipeline.runs.files import repair_csv, write_atomic
+from pipeline.worlds import hooks
 
 POLICY_FORMAT = "mindagger-policy/1"
 CHECKPOINT_KEYS = ("policy", "optimiser", "counters", "family")
@@ -54,10 +56,8 @@ class RunDir:
     """One run's folder and its files."""
 
     def __init__(self, path: str | Path, config: Config, writable: bool = True):
-        from pipeline.worlds.buzzwire.fenet import resolve_fenet
-
         self.path, self.config, self.writable = Path(path), config, writable
-        resolve_fenet(config, self.path)
+        hooks(config).resolve_paths(config, self.path)  # e.g. the buzz wire's <run>/fenet.pt
         if writable:
             hold_lock(self.path)
             for sub in ("checkpoints", "videos", "figures", "logs"):
@@ -223,44 +223,6 @@ def _new_folder(config: Config) -> Path:
         except FileExistsError:
             continue
     raise ConfigError(f"{parent} holds {base} to {base}-999; set log.run_name")
-
-
-# -- files ------------------------------------------------------------------------------------
-def write_atomic(path: Path, data: bytes, keep: Path | None = None) -> None:
-    """``data`` to ``path`` through ``path.tmp`` (written, fsynced, renamed): a crash or a full
-    disk mid-write leaves the old file as it was; ``keep``: where the old file goes first."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    if keep is not None and path.exists():
-        os.replace(path, keep)
-    os.replace(tmp, path)
-    folder = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(folder)  # the renames themselves survive a power cut
-    finally:
-        os.close(folder)
-
-
-def repair_csv(path: Path) -> bool:
-    """Drop a half-written last line of ``path`` (no final newline); whether it did."""
-    if not path.exists() or path.stat().st_size == 0:
-        return False
-    with open(path, "rb+") as f:
-        f.seek(-1, os.SEEK_END)
-        if f.read(1) == b"\n":
-            return False
-        f.seek(0)
-        data = f.read()
-        f.truncate(data.rfind(b"\n") + 1)
-    print(f"note: dropped the half-written last line of {path}", file=sys.stderr)
-    return True
 
 
 def _serialise(obj) -> bytes:

@@ -44,7 +44,7 @@ from pipeline.config.resolve import make_config
 from pipeline.config.errors import ConfigError
 from pipeline.eval.session import json_metrics
 from pipeline.reporting import seeds as stats
-from pipeline.reporting.figures import replace_rows
+from pipeline.runs.files import read_metrics, replace_rows
 from pipeline.runs.rundir import RunDir
 
 
@@ -258,14 +258,12 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
                   level: float = 0.5) -> Path:
     """Write comparison.md, comparison.json and comparison.png from finished ``runs``
     (``{(variant, seed): {"path": run dir, "final": its final-suite metrics}}``)."""
-    from pipeline.reporting import figures
-
     summaries, curves = {}, {}
     for v in variants:
         summary, curves[v.name] = stats.VariantSummary(v.name), []
         for seed in seeds:
             run = runs[(v.name, seed)]
-            metrics = figures.read_metrics(Path(run["path"]) / "metrics.csv")
+            metrics = read_metrics(Path(run["path"]) / "metrics.csv")
             x, y = metrics.get(fam.x), metrics.get("success")
             final = run["final"]
             summary.results.append(stats.SeedResult(

@@ -19,7 +19,8 @@ import json
 import math
 from pathlib import Path
 
-from pipeline.eval.session import json_metrics, wilson_interval
+from pipeline.eval.session import json_metrics
+from pipeline.reporting.seeds import wilson_interval
 
 #: Seed 001's Table 1 (average trajectory length, steps), for the variant that plays its row.
 SEED_TABLE1 = {"target-random": ("Random Walk", 2744.3),
@@ -54,7 +55,7 @@ def pool(results: list[dict]) -> dict:
 
 def _run_facts(path: Path) -> dict:
     """Minutes trained, collision mode and data collected of one run (config and metrics)."""
-    from pipeline.reporting.figures import read_metrics
+    from pipeline.runs.files import read_metrics
 
     config = json.loads((path / "config.json").read_text())
     metrics = read_metrics(path / "metrics.csv") if (path / "metrics.csv").exists() else {}

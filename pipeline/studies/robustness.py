@@ -86,14 +86,15 @@ def _evaluate(job) -> dict:
 
 def robustness(run_dir, fenet: str = "", layouts: int = 0, workers: int = 2) -> dict:
     """Evaluate every condition; write and return ``{"algo", "results": [...]}``."""
-    from pipeline.runs.rundir import RunDir, write_atomic
-
-    from pipeline.worlds.buzzwire.fenet import require_fenet
+    from pipeline.runs.files import write_atomic
+    from pipeline.runs.rundir import RunDir
+    from pipeline.worlds import hooks
 
     run = RunDir.read(run_dir)  # a bad run, or a missing FENet, fails here before any work
     jobs = evaluations(run_dir, fenet, layouts)
     for _, _, options in jobs[:1]:
-        require_fenet(RunDir.read(run_dir, options).config)
+        config = RunDir.read(run_dir, options).config
+        hooks(config).check_trained(config)
     with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp_context()) as pool:
         metrics = list(pool.map(_evaluate, [(str(run_dir), o) for _, _, o in jobs]))
     results = [{"suite": s, "condition": c, "successes": int(m["successes"]),

@@ -108,7 +108,7 @@ def train_fenet(image_size=(64, 64), *, minutes: float = 4.0, images: int = 20_0
 
 def save_fenet(net, report: dict, path) -> None:
     """``path`` (``fenet.pt``: plain tensors and numbers) and ``fenet.json`` beside it."""
-    from pipeline.runs.rundir import write_atomic
+    from pipeline.runs.files import write_atomic
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -146,54 +146,6 @@ def table(report: dict) -> str:
         cells = " | ".join(f"{100 * report['accuracy'][s][name]:.1f} %" for s in suites)
         rows.append(f"| {name} | {size} | {cells} | {SEED_ACCURACY[name]} % |")
     return "\n".join(rows)
-
-
-# -- a run's FENet ------------------------------------------------------------------------------
-def observes_fenet(config) -> bool:
-    """The run's DQN observes FENet's estimated features (its envs run a FENet)."""
-    from pipeline.config.algorithms import WIRE
-
-    return config.algo in WIRE and config.wire.features == "estimated"
-
-
-def needs_fenet(config) -> bool:
-    """The run needs a FENet to train: it observes FENet's features, or its pixel network
-    starts from FENet's trunk."""
-    return observes_fenet(config) or (config.algo == "wire-dqn-pixels" and
-                                      config.wire.fenet_trunk)
-
-
-def resolve_fenet(config, run_path) -> None:
-    """A run observing estimated features with ``wire.fenet=''`` uses ``<run>/fenet.pt`` (set
-    in ``config`` in memory; ``config.json`` keeps '')."""
-    if needs_fenet(config) and not config.wire.fenet:
-        config.wire.fenet = str(Path(run_path) / "fenet.pt")
-
-
-def require_fenet(config) -> None:
-    """Before evaluating ``config`` (resolved): a ConfigError naming the fix where it observes
-    estimated features and its FENet file is missing."""
-    from pipeline.config.errors import ConfigError
-
-    if not observes_fenet(config) or Path(config.wire.fenet).is_file():
-        return
-    why = ("its run stopped before its FENet was trained; resume it" if config.algo ==
-           "wire-dqn-ef" else "the run trained without one")
-    raise ConfigError(f"option wire.features='estimated': no FENet at {config.wire.fenet} "
-                      f"({why}); give wire.fenet=runs/<a wire-dqn-ef run>/fenet.pt or a FENet "
-                      "made by python -m pipeline.worlds.buzzwire.fenet")
-
-
-def prepare_fenet(run, log=print) -> None:
-    """Before a run's budget starts: train its own FENet (``wire.fenet_minutes``) unless its
-    ``fenet.pt`` exists already (a resumed run, or one given with ``wire.fenet``)."""
-    config = run.config
-    if not needs_fenet(config) or Path(config.wire.fenet).is_file():
-        return
-    net, report = train_fenet(tuple(config.world.image_size), minutes=config.wire.fenet_minutes,
-                              images=config.wire.fenet_images, seed=config.seed, log=log)
-    save_fenet(net, report, config.wire.fenet)
-    log(f"FENet saved to {config.wire.fenet}:\n{table(report)}")
 
 
 def main(argv=None) -> int:
