@@ -1,4 +1,6 @@
-"""Every ```python example in the README runs as it is written."""
+"""Every Markdown file of the repository: its ```python examples run as written, the option
+keys it names exist, its relative links point to files that exist; the README is a short guide
+that shows the two commands and the generated table of algorithms."""
 
 import re
 import subprocess
@@ -8,35 +10,77 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-BLOCKS = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+SKIP = {".venv", "runs", "node_modules"}
 
 
-@pytest.mark.parametrize("index", range(len(BLOCKS)))
-def test_readme_example_runs(index, tmp_path):
+def _markdown_files():
+    files = []
+    for path in sorted(ROOT.rglob("*.md")):
+        parts = path.relative_to(ROOT).parts
+        if any(p.startswith(".") or p in SKIP for p in parts[:-1]):
+            continue
+        files.append(path)
+    return files
+
+
+FILES = _markdown_files()
+TEXTS = {p.relative_to(ROOT).as_posix(): p.read_text() for p in FILES}
+BLOCKS = [(name, i, block) for name, text in TEXTS.items()
+          for i, block in enumerate(re.findall(r"```python\n(.*?)```", text, flags=re.S))]
+README = TEXTS["README.md"]
+
+
+def _module(name):
+    """pipeline.config.<name>, or pipeline.<name> in the layout before pipeline/config/."""
+    import importlib
+
+    try:
+        return importlib.import_module(f"pipeline.config.{name}")
+    except ModuleNotFoundError:
+        return importlib.import_module(f"pipeline.{name}")
+
+
+@pytest.mark.parametrize("name,index,block", BLOCKS, ids=[f"{n}:{i}" for n, i, _ in BLOCKS])
+def test_markdown_example_runs(name, index, block, tmp_path):
     script = tmp_path / "example.py"  # a file, as a reader saves it (spawned workers import it)
-    script.write_text(BLOCKS[index])
+    script.write_text(block)
     result = subprocess.run([sys.executable, str(script)], cwd=tmp_path, text=True,
                             capture_output=True, timeout=240)
-    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.returncode == 0, f"{name} block {index}:\n" + result.stderr[-3000:]
 
 
 def test_readme_shows_the_two_commands():
-    text = (ROOT / "README.md").read_text()
-    assert "make test" in text and "make train ALGO=mindagger" in text
+    assert "make test" in README and "make train ALGO=mindagger" in README
+
+
+def test_readme_is_a_short_guide():
+    lines = len(README.splitlines())
+    assert lines <= 250, f"README.md has {lines} lines; the limit is 250 (move detail to docs/)"
 
 
 def test_readme_table_of_algorithms_is_the_one_table():
-    from pipeline.algorithms import markdown_table
-
-    assert markdown_table() in (ROOT / "README.md").read_text()
+    assert _module("algorithms").markdown_table() in README
 
 
-def test_readme_option_keys_exist():
-    from pipeline.options import GROUPS, options
-
-    text, known = (ROOT / "README.md").read_text(), set(options())
-    group = "|".join(GROUPS)
+@pytest.mark.parametrize("name", sorted(TEXTS))
+def test_markdown_option_keys_exist(name):
+    options = _module("options")
+    text, known = TEXTS[name], set(options.options())
+    group = "|".join(options.GROUPS)
     quoted = re.findall(r"`((?:%s)\.[a-z_]+)(?:=[^`]*)?`" % group, text)  # `eval.episodes=8`
     args = re.findall(r"[ \"]((?:%s)\.[a-z_]+)=" % group, " ".join(re.findall(r'ARGS="[^"]*"', text)))
     unknown = sorted(k for k in set(quoted) | set(args) if k not in known)
-    assert not unknown, f"the README names options that do not exist: {unknown}"
+    assert not unknown, f"{name} names options that do not exist: {unknown}"
+
+
+@pytest.mark.parametrize("name", sorted(TEXTS))
+def test_markdown_relative_links_exist(name):
+    base = (ROOT / name).parent
+    missing = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", TEXTS[name]):  # [text](path), ![alt](path)
+        if re.match(r"[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+            continue  # a URL (https:, mailto:) or an anchor on the same page
+        path = target.split("#", 1)[0]
+        if not (base / path).exists():
+            missing.append(target)
+    assert not missing, f"{name} links to files that do not exist: {missing}"
