@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
-from pipeline.build import parts
+from pipeline.build import networks
 from pipeline.runs.files import read_metrics
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -74,7 +74,7 @@ def test_a_run_of_0_1_0_resumes_with_its_weights_counters_and_dataset(old_run):
     rows = read_metrics(old_run / "metrics.csv")  # the old row kept, the count went on from 20
     assert rows["evaluation"].tolist() == [0, 1] and rows["learner_updates"].tolist() == [20, 24]
     after = torch.load(old_run / "checkpoints" / "last.pt", weights_only=True)["policy"]
-    fresh = {k: v for k, v in parts.build_network(*parts.network_spec(run.config))
+    fresh = {k: v for k, v in networks.build_network(*networks.network_spec(run.config))
              .state_dict().items()}
     weights = [k for k, v in saved["policy"].items() if v.is_floating_point() and v.dim() > 1]
     moved = sum(float((after[k] - saved["policy"][k]).norm()) for k in weights)

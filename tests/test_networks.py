@@ -96,13 +96,13 @@ def test_frame_standardisation_makes_the_network_blind_to_a_floor_of_another_col
 
 
 def test_the_input_norm_option_reaches_the_network_and_old_runs_keep_the_batch_norm():
-    from pipeline.build import parts
+    from pipeline.build import networks
     from pipeline.config.resolve import make_config
 
-    kind, spec = parts.network_spec(make_config("mindagger", {"net.input_norm": "image"}))
-    assert isinstance(parts.build_network(kind, spec).trunk.standardise, reactive.FrameStandardise)
+    kind, spec = networks.network_spec(make_config("mindagger", {"net.input_norm": "image"}))
+    assert isinstance(networks.build_network(kind, spec).trunk.standardise, reactive.FrameStandardise)
     old = {k: v for k, v in spec.items() if k != "input_norm"}  # a policy.pt written before it
-    assert isinstance(parts.build_network(kind, old).trunk.standardise, torch.nn.Identity)
+    assert isinstance(networks.build_network(kind, old).trunk.standardise, torch.nn.Identity)
 
 
 def test_q_network_shares_trunk_and_writes_torchrl_keys():

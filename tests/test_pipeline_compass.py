@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 
 import envs
 from losses import Compass
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.eval.agent import load_agent
 from pipeline.loops.train import train
 from pipeline.runs.rundir import RunDir
@@ -30,7 +30,7 @@ def test_the_compass_is_the_cos_and_sin_of_the_heading_on_reset_and_every_step()
 def test_a_compass_run_trains_and_its_agent_reads_the_heading(tmp_path):
     config = tiny_config(tmp_path, "mindagger", **{"net.compass": "true"})
     run = RunDir.create(config)
-    assert parts.network_spec(config)[1]["compass"] is True
+    assert networks.network_spec(config)[1]["compass"] is True
     train(run)
     stored = run.path / "dataset" / "storage" / "compass.memmap"
     assert stored.exists()
@@ -53,9 +53,9 @@ def test_the_maze_imitation_network_reads_the_compass_unless_told_not_to():
     from pipeline.config.resolve import make_config
     from pipeline.config.errors import ConfigError
 
-    assert parts.network_spec(make_config("mindagger", {}))[1]["compass"] is True
+    assert networks.network_spec(make_config("mindagger", {}))[1]["compass"] is True
     seed000 = make_config("dagger", {"net.compass": "false", "image_size": "16,16"})
-    assert parts.network_spec(seed000)[1]["compass"] is False  # seed 000's pixels-only network
+    assert networks.network_spec(seed000)[1]["compass"] is False  # seed 000's pixels-only network
     assert "compass" not in parts.world_factory(seed000)(seed=0).reset().keys()
     with pytest.raises(ConfigError, match="compass"):  # the siamese network has no compass
         make_config("target-dagger", {"net.compass": "true"})

@@ -186,10 +186,10 @@ def test_replay_keep_options_reach_the_disagreement_filter_of_the_minimal_algori
 
 
 def test_eval_epsilon_reaches_only_the_imitation_evaluation_policy():
-    from pipeline.build import parts
+    from pipeline.build import networks, parts
 
     cfg = make_config("mindagger", {"eval.epsilon": "0.1", "image_size": "16,32"})
-    net = parts.build_network(*parts.network_spec(cfg))
+    net = networks.build_network(*networks.network_spec(cfg))
     assert parts.PolicyFactory(cfg, "eval").wrap(net).epsilon == 0.1
     assert parts.PolicyFactory(cfg, "nodes").wrap(net).epsilon == 0.0  # the nodes act greedily
     assert parts.PolicyFactory(make_config("mindagger"), "eval").wrap(net).epsilon == 0.0

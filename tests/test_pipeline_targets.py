@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from envs.actions import TURN_LEFT, TURN_RIGHT
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.build.augment import mirror_half
 from pipeline.config.validate import validate
 from pipeline.config.resolve import make_config
@@ -34,7 +34,7 @@ def test_target_presets_train_on_seed_001s_protocol_and_evaluate_on_it():
     assert parts.env_options(indifferent, evaluation=True)["collision_ends_episode"]
     schedule, _ = parts.schedule_and_filter(cfg)
     assert schedule.trajectories == 50 and schedule.beta0 == 0.9 and schedule.gamma == 0.95
-    kind, options = parts.network_spec(cfg)
+    kind, options = networks.network_spec(cfg)
     assert kind == "siamese" and options["num_scenes"] == 8 and not options["shared_head"]
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.__main__ import main
 from pipeline.eval.agent import load_agent
 from pipeline.config.algorithms import ALL, DQN, IMITATION, WIRE
@@ -64,8 +64,8 @@ def trainable(state: dict, network) -> dict:
 def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, capsys):
     config = tiny_config(tmp_path, algo)
     run = RunDir.create(config)
-    kind, options = parts.network_spec(config)
-    fresh = parts.build_network(kind, options)
+    kind, options = networks.network_spec(config)
+    fresh = networks.build_network(kind, options)
     initial = {k: v.clone() for k, v in fresh.state_dict().items()}
 
     first = train(run)
@@ -150,7 +150,7 @@ def _agent_drives_the_gymnasium_wire(run):
 def _agent_matches_policy_file(run, algo):
     """``policy.pt`` alone (weights_only) rebuilds a network acting as ``load_agent`` does."""
     payload = torch.load(run.policy_path, weights_only=True)
-    network = parts.build_network(payload["network"], payload["network_options"])
+    network = networks.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])
     network.eval()
     env = parts.world_factory(run.config, run.config.world.test_suite)(seed=3)
@@ -175,7 +175,7 @@ def _network_action(network, kind, td) -> int:
         return int(network(td["pixels"][None], *compass).argmax(-1))
     if kind == "siamese":
         return int(network(td["pixels"][None], td["target"][None], td["scene_id"][None]).argmax(-1))
-    if kind in parts.Q_NETWORKS:
+    if kind in networks.Q_NETWORKS:
         return int(network(td.clone())["action"])
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 

@@ -159,15 +159,15 @@ def test_robustness_conditions_per_preset_and_a_missing_fenet_named(tmp_path, ca
 
 
 def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
-    from pipeline.build import parts
+    from pipeline.build import networks
     from pipeline.worlds.buzzwire.fenet import load_fenet, save_fenet
 
     fenet = FENet((32, 32))
     save_fenet(fenet, {"accuracy": {}}, tmp_path / "fenet.pt")
     config = make_config("wire-dqn-pixels", {"image_size": "32,32",
                                              "wire.fenet": str(tmp_path / "fenet.pt")})
-    network = parts.build_network(*parts.network_spec(config))
-    parts.init_network(config, network)
+    network = networks.build_network(*networks.network_spec(config))
+    networks.init_network(config, network)
     pixel_net = next(m for m in network.modules() if type(m).__name__ == "PixelQNet")
     for name, value in load_fenet(tmp_path / "fenet.pt").state_dict().items():
         if not name.startswith("heads."):
@@ -178,6 +178,6 @@ def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
                        noop=False, seed=0).reset()
     assert network(td)["action_value"].shape == (26,)
     scratch = make_config("wire-dqn-pixels", {"image_size": "32,32", "wire.fenet_trunk": "false"})
-    free = parts.build_network(*parts.network_spec(scratch))
-    parts.init_network(scratch, free)  # no FENet needed, nothing frozen
+    free = networks.build_network(*networks.network_spec(scratch))
+    networks.init_network(scratch, free)  # no FENet needed, nothing frozen
     assert all(p.requires_grad for p in free.parameters())

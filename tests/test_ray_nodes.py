@@ -11,7 +11,7 @@ import torch
 
 from collectors import AgentNodeError, make_dataset
 from collectors.dataset import dataset_runs, stored_bytes_per_state
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.config.validate import observed_size
 from pipeline.config.resolve import make_config
 from pipeline.config.errors import ConfigError
@@ -41,11 +41,11 @@ def newest_version(dataset, node: int | None = None) -> int:
 def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_node(tmp_path,
                                                                                     local_ray):
     cfg = make_config("mindagger", {**TINY, "nodes": "1"})
-    kind, options = parts.network_spec(cfg)
+    kind, options = networks.network_spec(cfg)
     schedule, write_filter = parts.schedule_and_filter(cfg)
     dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
                            capacity=20_000, seed=0)
-    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(parts.build_network(kind, options))
+    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(networks.build_network(kind, options))
     nodes = parts.agent_nodes(cfg, policy, dataset, seed=0)
     try:
         nodes.start()
@@ -79,11 +79,11 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
 
 def imitation_nodes(tmp_path, **options):
     cfg = make_config("mindagger", {**TINY, "nodes": "2", **options})
-    kind, opts = parts.network_spec(cfg)
+    kind, opts = networks.network_spec(cfg)
     schedule, write_filter = parts.schedule_and_filter(cfg)
     dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
                            capacity=20_000, seed=0)
-    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(parts.build_network(kind, opts))
+    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(networks.build_network(kind, opts))
     return cfg, dataset, parts.agent_nodes(cfg, policy, dataset, seed=0)
 
 

@@ -20,11 +20,11 @@ import envs
 from envs.actions import NUM_ACTIONS
 from envs.core import TIME_LIMITS
 from pipeline.config.algorithms import algorithm
-from pipeline.config.validate import observed_size
+from pipeline.build.networks import (NETWORK_IN_KEYS, Q_NETWORKS, build_network, network_module,
+                                     network_spec, reads_compass)
 from pipeline.worlds import hooks
 
 #: Network kinds acting through an epsilon-greedy Q policy (the DQN family).
-Q_NETWORKS = ("nav-q", "seed000-q", "wire-q-features", "wire-q-pixels")
 
 
 def env_options(cfg, evaluation: bool = False) -> dict:
@@ -54,11 +54,6 @@ def env_options(cfg, evaluation: bool = False) -> dict:
 def stores_target(cfg) -> bool:
     """Whether the run drives seed 001's target scenes (observations ``target``, ``scene_id``)."""
     return algorithm(cfg.algo).world == "target"
-
-
-def reads_compass(cfg) -> bool:
-    """Whether the imitation network reads the heading sensor (``net.compass``, seed000 only)."""
-    return algorithm(cfg.algo).network == "seed000" and cfg.net.compass
 
 
 def dataset_columns(cfg) -> dict[str, bool]:
@@ -167,112 +162,6 @@ def rl_nodes(cfg, policy, seed: int, run_dir):
         return SyncRLNodes(world_factory(cfg), policy, **options)
     return RLNodes(world_factory(cfg), policy, worker_nice=cfg.nodes.nice,
                    stall_seconds=cfg.nodes.stall_seconds, **options)
-
-
-# -- networks ---------------------------------------------------------------------------------
-def network_spec(cfg) -> tuple[str, dict]:
-    """(kind, options) that rebuild the learner's network with :func:`build_network`."""
-    kind = algorithm(cfg.algo).network
-    in_hw = list(observed_size(cfg))
-    if kind == "seed000":
-        return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "compass": reads_compass(cfg),
-                      "input_norm": cfg.net.input_norm}
-    if kind in ("siamese", "siamese-ac"):
-        from envs.targets import load_target_suite
-
-        return kind, {"in_hw": in_hw, "embed": cfg.net.embed,
-                      "dropout": cfg.net.dropout if cfg.family == "imitation" else 0.0,
-                      "num_scenes": len(load_target_suite(cfg.world.train_suite)),
-                      "shared_head": cfg.net.shared_head}
-    if kind == "uniform":
-        return kind, {}
-    if algorithm(cfg.algo).world == "buzzwire":
-        actions = 27 if cfg.wire.noop else 26
-        return kind, ({"num_actions": actions} if kind == "wire-q-features"
-                      else {"in_hw": in_hw, "num_actions": actions})
-    return kind, {"in_hw": in_hw}
-
-
-def observation_spec(cfg) -> tuple[str, tuple, torch.dtype]:
-    """(key, shape, dtype) of the observation the network reads (what DQN's replay stores)."""
-    if algorithm(cfg.algo).network == "wire-q-features":
-        from envs.buzzwire.features import FEATURE_DIM
-
-        return "features", (FEATURE_DIM,), torch.float32
-    return "pixels", (*observed_size(cfg), 3), torch.uint8
-
-
-def build_network(kind: str, options: dict) -> nn.Module:
-    """The network of ``kind`` ('seed000', 'seed000-q', 'nav-q', 'wire-q-features',
-    'wire-q-pixels', 'nav-a3c-d1d2')."""
-    from losses import Seed000Net, make_feature_q_network, make_nav_a3c_d1d2, make_q_network
-
-    if kind == "wire-q-features":
-        return make_feature_q_network(options.get("num_actions", 27))
-    if kind == "wire-q-pixels":
-        from losses import make_pixel_q_network
-
-        return make_pixel_q_network(tuple(options["in_hw"]), options.get("num_actions", 26))
-    if kind == "uniform":
-        return actor_critic_module(kind, options)
-    options = {**options, "in_hw": tuple(options["in_hw"])}
-    if kind == "seed000":
-        return Seed000Net(options["in_hw"], dropout=options.get("dropout", 0.0),
-                          compass=options.get("compass", False),
-                          input_norm=options.get("input_norm", "batch"))
-    if kind == "siamese":
-        from losses.networks import SiameseTargetNet
-
-        return SiameseTargetNet(**options)
-    if kind == "siamese-ac":
-        return actor_critic_module(kind, options)
-    if kind == "seed000-q":
-        return make_q_network(in_hw=options["in_hw"], dropout=0.0,
-                              num_actions=options.get("num_actions", NUM_ACTIONS))
-    if kind == "nav-a3c-d1d2":
-        return make_nav_a3c_d1d2(**options).network
-    if kind == "nav-q":
-        from losses import make_nav_q_network
-
-        return make_nav_q_network(options["in_hw"], options.get("num_actions", NUM_ACTIONS))
-    raise ValueError(f"network kind {kind!r} is unknown; use seed000, seed000-q, wire-q-features, "
-                     "wire-q-pixels, nav-a3c-d1d2, nav-q, siamese, siamese-ac or uniform")
-
-
-def actor_critic_module(kind: str, options: dict):
-    """The target baselines' TensorDict networks: 'siamese-ac' (pixels, target, scene_id ->
-    logits, state_value) and 'uniform' (the random walk's logits)."""
-    from tensordict.nn import TensorDictModule
-
-    from losses.networks import SiameseTargetNet, UniformPolicyNet
-
-    if kind == "uniform":
-        return TensorDictModule(UniformPolicyNet(), in_keys=["pixels"], out_keys=["logits"])
-    return TensorDictModule(SiameseTargetNet(**options, with_value=True, batch_norm=False),
-                            in_keys=list(NETWORK_IN_KEYS["siamese"]),
-                            out_keys=["logits", "state_value"])
-
-
-#: What the imitation networks read, by kind: the NLL loss and the nodes' mixture feed these.
-NETWORK_IN_KEYS = {"seed000": ("pixels",), "siamese": ("pixels", "target", "scene_id")}
-
-
-def network_module(kind: str, network: nn.Module):
-    """``network`` as the TensorDict module ``NETWORK_IN_KEYS[kind] -> "logits"`` that the NLL
-    loss trains and the mixture policy acts with (and ``"compass"`` for a compass network)."""
-    from tensordict.nn import TensorDictModule
-
-    if kind == "seed000":  # its own wrapper knows which inputs the network was built with
-        from losses.networks import make_seed000_policy
-
-        return make_seed000_policy(network, in_key="pixels", out_key="logits")
-    return TensorDictModule(network, in_keys=list(NETWORK_IN_KEYS[kind]), out_keys=["logits"])
-
-
-def init_network(cfg, network: nn.Module) -> None:
-    """A learner's start, before any checkpoint is restored: its world's hook (the buzz wire's
-    ``wire-dqn-pixels`` takes its trunk from the run's FENet, frozen)."""
-    hooks(cfg).init_network(cfg, network)
 
 
 # -- acting policies ----------------------------------------------------------------------------

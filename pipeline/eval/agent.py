@@ -28,7 +28,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.runs.rundir import RunDir
 from pipeline.worlds import hooks
 
@@ -39,7 +39,7 @@ def load_agent(run_dir: str | Path, **overrides) -> "Agent":
     """The agent of a trained run (``overrides``: evaluation options such as ``eval.greedy``)."""
     run = RunDir.read(run_dir, overrides)
     payload = run.load_policy()
-    network = parts.build_network(payload["network"], payload["network_options"])
+    network = networks.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])
     factory = parts.PolicyFactory(run.config, "eval")
     policy = hooks(run.config).agent_policy(run.config, factory.wrap(network))

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.worlds import hooks
 
 
@@ -18,7 +18,7 @@ def evaluate_run(run, video_path=None, records: list | None = None) -> dict:
 
     hooks(run.config).check_trained(run.config)
     payload = run.load_policy()
-    network = parts.build_network(payload["network"], payload["network_options"])
+    network = networks.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])
     weights = parts.PolicyFactory(run.config, "eval").wrap(network).state_dict()
     metrics = evaluate_policy(evaluation_spec(run.config), weights, video_path=video_path,

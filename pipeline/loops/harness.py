@@ -30,7 +30,7 @@ import time
 
 import torch
 
-from pipeline.build import parts
+from pipeline.build import networks
 from pipeline.runs import safety
 from pipeline.config.errors import ConfigError
 from pipeline.reporting import figures
@@ -148,7 +148,7 @@ class Harness:
             return False
         self.run.save_checkpoint({"policy": weights, "optimiser": optimiser,
                                   "counters": dict(self.counters), "family": family})
-        kind, options = parts.network_spec(self.config)
+        kind, options = networks.network_spec(self.config)
         self.run.save_policy(kind, options, weights, {"counters": dict(self.counters)})
         return True
 

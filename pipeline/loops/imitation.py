@@ -22,7 +22,7 @@ from collectors import make_dataset
 from collectors.dataset import dataset_runs, label_shares, save_dataset
 from collectors.store import DatasetStateError
 from losses import NLLLoss
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.build.augment import colour_jitter, mirror_half, random_shift
 from pipeline.config.validate import observed_size
 from pipeline.config.errors import ConfigError
@@ -34,9 +34,9 @@ from pipeline.runs.safety import guarded_step
 def train(run: RunDir) -> dict:
     """Train the run's imitation algorithm until its budget is spent; the last metrics row."""
     cfg, h = run.config, Harness(run)
-    kind, options = parts.network_spec(cfg)
-    net = parts.build_network(kind, options).to(h.device)
-    loss = NLLLoss(parts.network_module(kind, net))
+    kind, options = networks.network_spec(cfg)
+    net = networks.build_network(kind, options).to(h.device)
+    loss = NLLLoss(networks.network_module(kind, net))
     optimiser = parts.make_optimiser(cfg, net.parameters())
     schedule, write_filter = parts.schedule_and_filter(cfg)
     family = h.restore(net, optimiser)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from pipeline.build import parts
+from pipeline.build import networks, parts
 from pipeline.config.algorithms import algorithm
 from pipeline.runs.safety import check_space, guarded_step
 
@@ -35,15 +35,15 @@ class DQNLearner:
         from losses import make_dqn_loss, make_target_updater
 
         self.cfg, self.h = cfg, harness
-        self.network = parts.build_network(*parts.network_spec(cfg))
-        parts.init_network(cfg, self.network)  # e.g. a FENet trunk, frozen
+        self.network = networks.build_network(*networks.network_spec(cfg))
+        networks.init_network(cfg, self.network)  # e.g. a FENet trunk, frozen
         self.network = self.network.to(harness.device)
         self.loss = make_dqn_loss(self.network, gamma=cfg.loss.gamma,
                                   double_dqn=cfg.loss.double_dqn, loss_function=cfg.loss.function)
         self.updater = make_target_updater(self.loss, mode=cfg.target.mode,
                                            interval=cfg.target.interval, tau=cfg.target.tau)
         self.optimiser = parts.make_optimiser(cfg, self.network.parameters())
-        key, shape, dtype = parts.observation_spec(cfg)
+        key, shape, dtype = networks.observation_spec(cfg)
         self.replay = FrameReplay(run_path / "replay", shape, cfg.replay.capacity,
                                   seed=cfg.seed, key=key, dtype=dtype)
         self.run_path = run_path
@@ -118,7 +118,7 @@ class ActorCriticLearner:
         from losses import A2CDepthLoss, PPODepthLoss
 
         self.cfg, self.h, c = cfg, harness, cfg.loss
-        self.network = parts.build_network(*parts.network_spec(cfg)).to(harness.device)
+        self.network = networks.build_network(*networks.network_spec(cfg)).to(harness.device)
         core = parts.nav_policy(self.network).module[0]
         kwargs = dict(value_network=core, lambda_depth1=c.depth_coef, lambda_depth2=c.depth_coef,
                       gamma=c.gamma, lmbda=c.gae_lambda, entropy_coeff=c.entropy_coef,
@@ -182,7 +182,7 @@ class NoLearner:
     TRAIN_KEYS = ()
 
     def __init__(self, cfg, harness, run_path):
-        self.network = parts.build_network(*parts.network_spec(cfg)).to(harness.device)
+        self.network = networks.build_network(*networks.network_spec(cfg)).to(harness.device)
         self.optimiser = parts.make_optimiser(cfg, self.network.parameters())  # never steps
 
     def attach(self, policy) -> None:

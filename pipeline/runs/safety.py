@@ -83,7 +83,7 @@ def bytes_per_row(config) -> int:
 
     if config.algo in DQN:
         from collectors.frame_replay import SCALARS
-        from pipeline.build.parts import observation_spec
+        from pipeline.build.networks import observation_spec
 
         _, shape, dtype = observation_spec(config)
         size = torch.empty((), dtype=dtype).element_size()
