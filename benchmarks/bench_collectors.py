@@ -1,4 +1,4 @@
-"""Agent-node and dataset benchmarks (issue "Agent nodes and the MinDagger dataset").
+"""Agent-node and dataset benchmarks.
 
 Figures, all at seed 000's 60x160 frames (120x160 rendered, bottom half kept) with the
 seed-000 CNN as the learner:

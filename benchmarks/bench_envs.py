@@ -1,4 +1,4 @@
-"""World benchmarks (issue "Maze worlds"): step vs render-only rate, reset time, depth cost,
+"""World benchmarks: step vs render-only rate, reset time, depth cost,
 and the training policy's success on every layout of every course suite.
 
 Run with ``make bench`` (or ``.venv/bin/python benchmarks/bench_envs.py [--quick]``). The

@@ -1,4 +1,4 @@
-"""Agent nodes on Ray (issue 16): figures at seed 000's 60x160 frames, seed-000 CNN.
+"""Agent nodes on Ray: figures at seed 000's 60x160 frames, seed-000 CNN.
 
 1. collection rate of 2 Ray nodes (``nodes.backend=ray``) vs 2 local nodes, same policy, image
    size and runs (target ratio >= 0.9), in alternating windows while the other set is paused;

@@ -279,7 +279,8 @@ def _keep_all() -> WriteFilter:
 
 def _initialise(buffer: ReplayBuffer, storage: LazyMemmapStorage, example: TensorDict) -> None:
     # Initialise the memmap columns from a schema row, then empty the buffer: a storage that
-    # is initialised before the collector starts needs no fake start-up batch (DESIGN.md).
+    # is initialised before the collector starts needs no fake start-up batch (TorchRL's
+    # multi-process collectors extend a buffer once with a zero-filled batch otherwise).
     ReplayBuffer(storage=storage).extend(example)
     buffer.empty()
 

@@ -1,4 +1,4 @@
-"""The learner's GPUs in a Ray cluster (``ray.num_gpus_learner``, issue 16).
+"""The learner's GPUs in a Ray cluster (``ray.num_gpus_learner``).
 
 The learner is the driver process (it holds the dataset, the optimiser and the checkpoint), not
 a Ray task, so Ray would not count the GPUs it trains on; :class:`LearnerGpus` reserves them on

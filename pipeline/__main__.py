@@ -157,9 +157,8 @@ def _eval(overrides: dict, as_json: bool) -> int:
 
 def _one_thread() -> None:
     """Drive with one torch thread, as the in-training evaluator and the agent nodes do, unless
-    the user set ``OMP_NUM_THREADS``. Measured on 2 cores (README): a second thread bought no
-    time on a batch-1 forward but doubled the CPU used, and two evaluations side by side took
-    180 s each on two threads against 13 s on one. In training the evaluator and the nodes keep
+    the user set ``OMP_NUM_THREADS``: a second thread buys no time on a batch-1 forward and
+    doubles the CPU used (docs/results/decisions.md#eval-threads). In training the evaluator and the nodes keep
     one thread even then: they share the cores with the learner (``optim.threads``), so the
     user's variable cannot mean the same there; here the process drives alone."""
     import os

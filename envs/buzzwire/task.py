@@ -17,7 +17,7 @@ from envs.buzzwire.world import SEGMENT, BuzzWorld
 
 #: scheme -> (r_hit, r_finish, reward per metre of progress). 'sparse' and 'end_to_end' are
 #: seed 002's; 'shaped' is ours: its terms in proportions a short DQN run can learn from
-#: (a hit costs ten forward steps, not a thousand; see the README's buzz-wire results).
+#: (a hit costs ten forward steps, not a thousand; docs/results/decisions.md#wire-reward).
 REWARDS = {"sparse": (-100.0, 2000.0, 0.0), "end_to_end": (-10000.0, 10000.0, 1000.0),
            "shaped": (-100.0, 1000.0, 1000.0)}
 

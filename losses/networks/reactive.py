@@ -27,8 +27,8 @@ With ``input_norm="image"`` (not seed 000) each frame is first standardised on i
 channel less its mean over the frame, divided by its standard deviation (plus 0.05), before
 the input batch norm. A floor or wall of an unseen colour then reaches the convolutions as the
 same near-zero background a familiar one does; no parameters are added. It also takes away the
-absolute colour that tells lava and water from the floor: measured with random textures
-(README, 2026-12-21) it multiplied the deaths, so ``"batch"`` stays the default.
+absolute colour that tells lava and water from the floor, so ``"batch"`` stays the default
+(docs/results/decisions.md#input-norm).
 
 Not fixed by the paper, so chosen here and documented as options: ELU after the 64-unit
 layer too (footnote 2: "ELU in each layer"), spatial dropout after every convolution block

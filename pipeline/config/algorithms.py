@@ -64,12 +64,11 @@ class Algorithm:
     'buzzwire' (envs.buzzwire, seed 002's wire)."""
 
 
-#: MinDagger's measured preset (README, "Near misses as well"): alpha falls twice as fast as
-#: seed 000's 0.975 per pass, and the write filter also keeps the states the learner gets right
-#: by a narrow margin; it keeps about 20 % of the states its nodes see. Its nodes collect for
-#: 70 % of the budget (DAgger's 80 %): README, "The nodes collecting for 70 % of the budget,
-#: again" (cmp29: 290/300 against DAgger's 295/300, with 18.7 % of its states; adopted by the
-#: rule written before the run; cmp28, two of its runs in a slow spell, did not meet it).
+#: MinDagger's preset: alpha falls twice as fast as seed 000's 0.975 per pass, and the write
+#: filter also keeps the states the learner gets right by a narrow margin (about 20 % of the
+#: states its nodes see are kept); its nodes collect for 70 % of the budget (DAgger's 80 %), the
+#: learner training alone on the dataset for the rest. Why: docs/results/decisions.md
+#: #near-misses and #collect-fraction.
 _MINDAGGER = {"schedule.alpha_decay": 0.95, "replay.keep_margin": 0.6,
               "nodes.collect_fraction": 0.7}
 
@@ -77,11 +76,11 @@ _RL_WORLD = {"world.crop_bottom": False, "world.train_suite": "labmaze-static",
              "world.test_suite": "labmaze-static", "nodes.count": 2, "optim.lr": 2.5e-4,
              "optim.lr_final": 1.0, "budget.minutes": 15.0, "eval.episodes": 8}
 
-#: The maze DQN (issue 14 item 7): seed 002's gamma = 0.4 made the +10 goal worth 0.1 five
-#: steps away and the seed-000 trunk cost 0.22 s per update (README). Mnih et al. 2013's
-#: network (NavA3C's encoder, 0.04 s), gamma 0.95 with 3-step double-DQN targets, epsilon
-#: 1 -> 0.02 over 100,000 frames, Adam 2.5e-4, 2 updates per 32-frame batch; evaluated at
-#: epsilon 0.05 (Mnih et al. 2015's protocol; PPO's evaluation samples its policy too).
+#: The maze DQN: Mnih et al. 2013's network (NavA3C's encoder), gamma 0.95 with 3-step
+#: double-DQN targets (seed 002's gamma = 0.4 makes a +10 goal five steps away worth 0.1),
+#: epsilon 1 -> 0.02 over 100,000 frames, Adam 2.5e-4, 2 updates per 32-frame batch; evaluated
+#: at epsilon 0.05 (Mnih et al. 2015's protocol; PPO's evaluation samples its policy too). Why:
+#: docs/results/decisions.md#dqn-in-the-mazes.
 _MAZE_DQN = {**_RL_WORLD, "world.reward": "progress", "eval.epsilon": 0.05,
              "loss.gamma": 0.95, "loss.n_steps": 3, "loss.double_dqn": True, "optim.lr": 2.5e-4, "optim.max_grad_norm": 10.0,
              "replay.capacity": 100_000, "replay.min_size": 2_000,
@@ -91,7 +90,8 @@ _MAZE_DQN = {**_RL_WORLD, "world.reward": "progress", "eval.epsilon": 0.05,
 #: Seed 002's Table 4.2 (DQN on features): epsilon 1 -> 1e-4 linear, gamma 0.4, batch 256,
 #: target update every 100 updates, 2000 steps before learning; 64x64 loop-camera views. Ours:
 #: the 'shaped' reward (with seed 002's 'sparse' and 'end_to_end' schemes our runs learned to
-#: stand still: README), epsilon over 100,000 frames (what 20 minutes on 2 CPUs collect).
+#: stand still: docs/results/decisions.md#wire-reward), epsilon over 100,000 frames (what 20
+#: minutes on 2 CPUs collect).
 _WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
          "world.image_size": (64, 64), "nodes.count": 1, "loss.gamma": 0.4,
          "wire.reward": "shaped", "optim.batch_size": 256, "optim.lr": 1e-3,
@@ -174,12 +174,10 @@ assert tuple(ALGORITHMS) == ALL
 
 #: The values a run of the maze imitation presets with ``world.textures`` other than 'static'
 #: takes where its options do not set them (:func:`pipeline.config.resolve.make_config`): with random
-#: textures the network must read geometry, not the few hundred colours it was trained on.
-#: ``net.jitter=0.3``: 258/300 on held-out textures against 255/300 without, seeds 1-3, no
-#: difference measured; adopted by the rule written before the runs (README, "Colour jitter and
-#: random crops on the new pools"). ``ARGS="textures=random net.jitter=0"`` turns it off.
-#: ``nodes.collect_fraction=0.8``: the value the random-texture runs were measured with (the
-#: mindagger preset's 0.7 was measured on static textures only, cmp29).
+#: textures the network must read geometry, not the few hundred colours it was trained on:
+#: colour jitter (``ARGS="textures=random net.jitter=0"`` turns it off), and the collection
+#: share the random-texture runs were measured with (the mindagger preset's 0.7 was measured on
+#: static textures only). Why: docs/results/decisions.md#jitter and #collect-fraction.
 RANDOM_TEXTURES = {"net.jitter": 0.3, "nodes.collect_fraction": 0.8}
 
 
