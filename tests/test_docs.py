@@ -28,6 +28,7 @@ TEXTS = {p.relative_to(ROOT).as_posix(): p.read_text() for p in FILES}
 BLOCKS = [(name, i, block) for name, text in TEXTS.items()
           for i, block in enumerate(re.findall(r"```python\n(.*?)```", text, flags=re.S))]
 README = TEXTS["README.md"]
+PACKAGES = ("envs", "collectors", "losses", "pipeline")
 
 
 @pytest.mark.parametrize("name,index,block", BLOCKS, ids=[f"{n}:{i}" for n, i, _ in BLOCKS])
@@ -77,3 +78,30 @@ def test_markdown_relative_links_exist(name):
         if not (base / path).exists():
             missing.append(target)
     assert not missing, f"{name} links to files that do not exist: {missing}"
+
+
+def test_the_module_map_names_every_module():
+    """docs/architecture.md's map has one row per module of the four packages."""
+    text = TEXTS["docs/architecture.md"]
+    modules = sorted(p.relative_to(ROOT).as_posix() for package in PACKAGES
+                     for p in (ROOT / package).rglob("*.py"))
+    missing = [m for m in modules if f"| `{m}` |" not in text]
+    assert not missing, f"docs/architecture.md's module map lacks {missing}"
+
+
+def test_the_readme_layout_names_every_module():
+    """README's layout block: one line per folder (continued on indented lines) naming each of
+    its modules."""
+    block = README.split("## Layout of the repository", 1)[1].split("```")[1]
+    folders, last = {}, None
+    for line in block.splitlines():
+        if line[:1].strip():
+            last, _, rest = line.partition(" ")
+            folders[last] = rest
+        elif last:
+            folders[last] += " " + line
+    missing = [f"{p.parent.relative_to(ROOT).as_posix()}/{p.stem}" for package in PACKAGES
+               for p in (ROOT / package).rglob("*.py") if p.stem != "__init__"
+               and not re.search(rf"\b{p.stem}\b",
+                                 folders.get(p.parent.relative_to(ROOT).as_posix() + "/", ""))]
+    assert not missing, f"README's layout of the repository lacks {missing}"

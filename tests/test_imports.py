@@ -109,3 +109,29 @@ def test_generic_modules_reach_a_world_only_through_the_worlds_table():
                    if d.startswith("pipeline.worlds.") and d != "pipeline.worlds.hooks"
                    and not m.startswith("pipeline.worlds"))
     assert not wrong, wrong
+
+
+#: pipeline's stages, each importing only those before it (docs/architecture.md).
+STAGES = ("config", "build", "runs", "reporting", "eval", "loops", "studies")
+#: What a world's package may import inside pipeline (and envs, losses, collectors).
+WORLD_MAY_IMPORT = ("pipeline.config.", "pipeline.runs.files", "pipeline.worlds.")
+
+
+def _stage(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "pipeline" and len(parts) > 2 else None
+
+
+def test_pipeline_stages_import_only_the_stages_before_them():
+    order = {stage: i for i, stage in enumerate(STAGES)}
+    wrong = sorted(f"{m} imports {d}" for m, ds in graph().items() for d in ds
+                   if _stage(m) in order and _stage(d) in order
+                   and order[_stage(d)] > order[_stage(m)])
+    assert not wrong, wrong
+
+
+def test_a_worlds_package_imports_only_config_run_files_and_the_other_packages():
+    wrong = sorted(f"{m} imports {d}" for m, ds in graph().items() for d in ds
+                   if m.startswith("pipeline.worlds.") and m != "pipeline.worlds.hooks"
+                   and d.startswith("pipeline.") and not d.startswith(WORLD_MAY_IMPORT))
+    assert not wrong, wrong
