@@ -5,7 +5,7 @@ import os
 
 import pytest
 import torch
-from tiny_nets import PixelMeanNet
+from tests.helpers.tiny_nets import PixelMeanNet
 from torchrl.envs.transforms import Transform
 
 import envs

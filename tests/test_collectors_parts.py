@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
-from tiny_nets import PixelMeanNet
+from tests.helpers.tiny_nets import PixelMeanNet
 from torch import nn
 
 from collectors import (DaggerSchedule, DeepActiveSchedule, DisagreementFilter, EntropyFilter,

@@ -3,7 +3,7 @@
 import functools
 
 import torch
-from tiny_nets import PixelMeanNet
+from tests.helpers.tiny_nets import PixelMeanNet
 
 import envs
 from collectors import MixturePolicy, make_dataset, make_parts

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_faults_rundir import args_of, one_line
+from tests.helpers.tiny_runs import args_of, one_line
 
 from pipeline.__main__ import main
 from pipeline.errors import RunStopped

@@ -9,7 +9,7 @@ import time
 
 import pytest
 import torch
-from tiny_nets import PixelMeanNet
+from tests.helpers.tiny_nets import PixelMeanNet
 
 import envs
 from collectors import (AgentNodeError, AgentNodes, KeepAll, MixturePolicy, make_dataset,

@@ -15,7 +15,7 @@ import time
 
 import pytest
 import torch
-from test_pipeline_train import COMMON, FAMILY, tiny_config
+from tests.helpers.tiny_runs import COMMON, FAMILY, args_of, one_line, tiny_config
 
 from collectors.dataset import dataset_runs, make_dataset
 from pipeline.__main__ import main
@@ -23,24 +23,6 @@ from pipeline import parts
 from pipeline.checks import observed_size
 from pipeline.reporting.figures import read_metrics
 from pipeline.rundir import RunDir, release_lock
-
-
-def one_line(capsys, rc, expected_rc, *fragments) -> str:
-    """The command's one error line, checked: exit status, nothing else on stderr."""
-    err = capsys.readouterr().err
-    lines = [l for l in err.strip().splitlines() if not l.startswith(("run directory:", "note:"))]
-    assert rc == expected_rc, err[-3000:]
-    assert len(lines) == 1 and lines[0].startswith("error: "), err[-3000:]
-    for fragment in fragments:
-        assert fragment in lines[0], (fragment, lines[0])
-    return lines[0]
-
-
-def args_of(algo: str, tmp_path, name: str, **extra) -> list[str]:
-    family = {"dqn": "dqn", "ppo": "ac", "a3c": "ac"}.get(algo, "imitation")
-    options = {**COMMON, **FAMILY[family], "runs_dir": str(tmp_path), "run_name": name,
-               "deterministic": "true", "eval.video": "false", "learner_updates": "6", **extra}
-    return ["train", "--algo", algo, *[f"{k}={v}" for k, v in options.items()]]
 
 
 class Crafted:

@@ -13,7 +13,7 @@ from pipeline import parts
 from pipeline.agent import load_agent
 from pipeline.families import train
 from pipeline.rundir import RunDir
-from test_pipeline_train import _agent_matches_policy_file, tiny_config
+from tests.helpers.tiny_runs import agent_matches_policy_file, tiny_config
 
 
 def test_the_compass_is_the_cos_and_sin_of_the_heading_on_reset_and_every_step():
@@ -36,7 +36,7 @@ def test_a_compass_run_trains_and_its_agent_reads_the_heading(tmp_path):
     assert stored.exists()
     payload = torch.load(run.policy_path, weights_only=True)
     assert payload["network_options"]["compass"] is True
-    _agent_matches_policy_file(run, "mindagger")  # the env's transform feeds the compass
+    agent_matches_policy_file(run, "mindagger")  # the env's transform feeds the compass
 
     env = gymnasium.make("mindagger/Course-v0", suite="course-test",
                          image_size=tuple(config.world.image_size), crop_bottom=True)

@@ -5,7 +5,7 @@ import hashlib
 import numpy as np
 
 import pytest
-from test_pipeline_train import tiny_config
+from tests.helpers.tiny_runs import tiny_config
 
 from pipeline.config import make_config
 from pipeline.errors import ConfigError

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from eval_factories import (CycleLogits, FixedLogits, LearnerMixture, MixtureFactory, ModeLogits,
-                            mode_actor)
+from tests.helpers.eval_factories import (CycleLogits, FixedLogits, LearnerMixture,
+                                          MixtureFactory, ModeLogits, mode_actor)
 from torch import nn
 
 from envs.core import NavConfig, NavTask
@@ -25,14 +25,7 @@ HAZARD = "*******\n*S.L.G*\n*.....*\n*******"
 TINY = {"image_size": (24, 24), "depth": False}
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread (as the evaluator process uses): tiny convolutions on a busy
-    2-core machine are much slower with two spinning threads."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 def world(layout=None, suite="course-test", textures="static", **extra):

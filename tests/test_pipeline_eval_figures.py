@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from eval_factories import FixedLogits, LearnerMixture
+from tests.helpers.eval_factories import FixedLogits, LearnerMixture
 
 from pipeline.evaluation import EvalSpec, evaluate_policy
 from pipeline.parts import WorldFactory

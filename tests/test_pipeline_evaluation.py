@@ -9,9 +9,10 @@ import time
 
 import pytest
 import torch
-from eval_factories import (BrokenFactory, EGreedyFactory, HeldOutEnv, MixtureFactory,
-                            NavEnvTransforms, NavPolicyFactory, expert_driver)
-from navtask_oracle import RecurrentAgent, evaluate
+from tests.helpers.eval_factories import (BrokenFactory, EGreedyFactory, HeldOutEnv,
+                                          MixtureFactory, NavEnvTransforms, NavPolicyFactory,
+                                          expert_driver)
+from tests.helpers.navtask_oracle import RecurrentAgent, evaluate
 
 from envs.core import NavConfig, NavTask, expert_success
 from losses import NavNetConfig, Seed000Net, make_nav_a3c_d1d2
@@ -20,14 +21,7 @@ from pipeline.evaluator import EvaluationError, Evaluator
 from pipeline.reporting.video import read_video
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread, as in the evaluator process (2 spin-waiting threads on a busy
-    2-core machine make these tiny convolutions 100x slower)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 SMALL = {"image_size": (32, 32), "crop_bottom": True, "depth": False}  # 16x32 views

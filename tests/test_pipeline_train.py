@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 import torch
+from tests.helpers.tiny_runs import (COMMON, FAMILY, UNTRAINED, UPDATES,
+                                     agent_matches_policy_file, tiny_config)
 
 from pipeline import parts
 from pipeline.__main__ import main
@@ -22,36 +24,8 @@ from pipeline.reporting.figures import read_metrics
 from pipeline.rundir import RunDir
 from pipeline.families import train
 
-COMMON = {"eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
-          "minutes": "0", "log.every_updates": "5"}
-FAMILY = {
-    # 3-second (30-step) episodes: every evaluation and node run of a smoke test is short
-    "imitation": {"image_size": "16,32", "nodes": "1", "batch_size": "16", "min_size": "16",
-                  "updates_per_push": "5", "time_limit": "3"},
-    "dqn": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3", "eval.episodes": "2",
-            "replay.capacity": "2000", "replay.min_size": "32", "batch_size": "16",
-            "updates_per_batch": "2", "n_steps": "3", "double_dqn": "true"},
-    "ac": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3",
-           "eval.episodes": "2"},
-    # the buzz wire: 16x16 views, 20-step episodes, a FENet of 64 views trained for ~1 s
-    "wire": {"image_size": "16,16", "frames_per_batch": "16", "wire.max_steps": "20",
-             "replay.capacity": "2000", "replay.min_size": "32", "batch_size": "16",
-             "updates_per_batch": "2", "n_steps": "3", "eval.video": "true",
-             "wire.fenet_minutes": "0.02", "wire.fenet_images": "64"},
-}
-UPDATES = 12
 #: Algorithms whose smoke test also continues a resumed run (one per loop and learner).
 CONTINUED = ("mindagger", "dqn", "ppo")
-#: Baselines that train nothing (seed 001's random walk): a budget of frames, no update.
-UNTRAINED = ("target-random",)
-
-
-def tiny_config(tmp_path, algo, **extra):
-    family = "imitation" if algo in IMITATION else (
-        "dqn" if algo == "dqn" else "wire" if algo in WIRE else "ac")
-    budget = {"frames": "64"} if algo in UNTRAINED else {"learner_updates": str(UPDATES)}
-    return make_config(algo, {**COMMON, **FAMILY[family], "runs_dir": str(tmp_path),
-                              "run_name": algo, **budget, **extra})
 
 
 def trainable(state: dict, network) -> dict:
@@ -125,7 +99,7 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     rows = read_metrics(table)  # one row per episode, adding up to the summary
     assert len(rows["success"]) == report["episodes"] and rows["success"].sum() == report["successes"]
     assert (run.path / "config.json").read_text() == config_text  # never rewritten
-    _agent_matches_policy_file(run, algo)
+    agent_matches_policy_file(run, algo)
     if algo in WIRE:
         _agent_drives_the_gymnasium_wire(run)
 
@@ -145,46 +119,6 @@ def _agent_drives_the_gymnasium_wire(run):
         action = agent.act(obs)
         assert env.action_space.contains(action)
         obs, *_ = env.step(action)
-
-
-def _agent_matches_policy_file(run, algo):
-    """``policy.pt`` alone (weights_only) rebuilds a network acting as ``load_agent`` does."""
-    payload = torch.load(run.policy_path, weights_only=True)
-    network = parts.build_network(payload["network"], payload["network_options"])
-    network.load_state_dict(payload["state_dict"])
-    network.eval()
-    env = parts.world_factory(run.config, run.config.world.test_suite)(seed=3)
-    greedy = ({"eval.greedy": "true"} if algo in ("ppo", "a3c", "target-a3c")
-              else {"eval.epsilon": "0"} if algo in DQN else {})
-    agent = load_agent(run.path, **greedy)
-    td = env.reset()
-    for _ in range(5):
-        agent.reset()
-        action = agent.act(td)
-        if algo in UNTRAINED:  # the random walk samples: any of the four actions
-            assert 0 <= action < 4
-        else:
-            assert action == _network_action(network, payload["network"], td)
-        td = env.rand_step(td)["next"]
-
-
-@torch.no_grad()
-def _network_action(network, kind, td) -> int:
-    if kind == "seed000":
-        compass = (td["compass"][None],) if network.compass else ()
-        return int(network(td["pixels"][None], *compass).argmax(-1))
-    if kind == "siamese":
-        return int(network(td["pixels"][None], td["target"][None], td["scene_id"][None]).argmax(-1))
-    if kind in parts.Q_NETWORKS:
-        return int(network(td.clone())["action"])
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-    policy = parts.nav_policy(network)
-    from pipeline.agent import Agent
-
-    inputs = Agent(policy)._input(td, 0.0)
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return int(policy(inputs)["action"])
 
 
 def test_evaluation_runs_beside_the_learner(tmp_path):
