@@ -18,7 +18,7 @@ from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
 from pipeline import parts
 from pipeline.reporting.figures import read_metrics
 
-FIXTURES = Path(__file__).resolve().parent / "fixtures"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 FROZEN = json.loads((FIXTURES / "presets-0.1.0.json").read_text())
 
 

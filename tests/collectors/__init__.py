@@ -1,0 +1,1 @@
+"""Tests of collectors/ (the Ray nodes and weight pusher included)."""

@@ -1,0 +1,1 @@
+"""Faults on real files, processes and clients, across the packages."""
