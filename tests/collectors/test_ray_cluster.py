@@ -10,8 +10,8 @@ import pytest
 from collectors import AgentNodeError
 from collectors.dataset import dataset_runs
 
-ray = pytest.importorskip("ray")
-cluster_utils = pytest.importorskip("ray.cluster_utils")
+import ray  # the ray extra, which `make setup` installs: missing fails, not skips
+from ray import cluster_utils
 
 
 @pytest.fixture

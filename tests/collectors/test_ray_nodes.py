@@ -16,7 +16,8 @@ from pipeline.checks import observed_size
 from pipeline.config import make_config
 from pipeline.errors import ConfigError
 
-ray = pytest.importorskip("ray")
+import ray  # the ray extra, which `make setup` installs: missing fails, not skips
+
 TINY = {"image_size": "16,32", "time_limit": "2", "nodes.backend": "ray"}
 
 

@@ -212,7 +212,6 @@ def test_a_failing_video_backend_only_warns():
 
 
 def test_tensorboard_gets_scalars_hparams_and_an_animated_video(tmp_path):
-    pytest.importorskip("tensorboard")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     logger = make_logger("tensorboard", tmp_path, exp_name="tb")
@@ -232,7 +231,7 @@ def test_tensorboard_gets_scalars_hparams_and_an_animated_video(tmp_path):
 
 
 def test_log_video_takes_a_file_and_survives_a_bad_one(tmp_path):
-    pytest.importorskip("tensorboard")
+    import tensorboard  # noqa: F401  (the dev extra installs it: missing fails, not skips)
     frames = np.random.default_rng(2).integers(0, 256, (9, 10, 12, 3), dtype=np.uint8)
     path = write_mp4(frames, tmp_path / "eval.mp4", fps=10)
     clip, fps = read_clip(path, max_frames=4)
