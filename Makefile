@@ -21,6 +21,8 @@ $(STAMP): pyproject.toml
 
 # Two pytest workers (most tests wait on spawned processes), then the deadline tests alone;
 # exit status 5 is "no test selected" (a PYTEST_ARGS subset without serial tests).
+# A subset: a folder per package (tests/envs, tests/collectors, tests/losses, tests/pipeline,
+# tests/faults) or a file, e.g. make test PYTEST_ARGS="tests/losses/test_networks.py -k nav".
 TEST_WORKERS ?= 2
 test: $(STAMP)
 	$(PY) -m pytest -q -n $(TEST_WORKERS) -m "not serial" $(PYTEST_ARGS)
