@@ -4,7 +4,8 @@ updates, 16x32 pixels, a 400-state dataset) opening, resuming, evaluating and lo
 
 ``tests/fixtures/presets-0.1.0.json`` was written by 0.1.0's own ``make_config`` (every
 ``ALGO=``, and each maze imitation preset with ``world.textures=random``), before the modules
-moved; a difference here is a behaviour change, not a refactoring.
+moved; a difference here is a behaviour change, not a refactoring. Its keys are 0.1.0's: an
+option renamed since (:data:`pipeline.config.options.RENAMED`) compares under its new name.
 """
 
 import json
@@ -16,6 +17,7 @@ import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
 from pipeline.build import networks
+from pipeline.config.options import RENAMED
 from pipeline.runs.files import read_metrics
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -28,6 +30,11 @@ def _flat(tree: dict, prefix: str = "") -> dict:
         out.update(_flat(value, f"{prefix}{key}.") if isinstance(value, dict)
                    else {prefix + key: value})
     return out
+
+
+def _renamed(flat: dict) -> dict:
+    """0.1.0's keys under today's names (the values untouched)."""
+    return {RENAMED.get(key, key): value for key, value in flat.items()}
 
 
 def _resolved(name: str) -> dict:
@@ -43,7 +50,7 @@ def test_the_frozen_presets_name_every_algorithm():
 
 @pytest.mark.parametrize("name", sorted(FROZEN))
 def test_every_preset_resolves_as_it_did(name):
-    now, then = _resolved(name), _flat(FROZEN[name])
+    now, then = _resolved(name), _renamed(_flat(FROZEN[name]))
     changed = sorted(k for k in now.keys() | then.keys() if now.get(k, "?") != then.get(k, "?"))
     assert not changed, f"{name}: " + ", ".join(
         f"{k}: {then.get(k, 'absent')!r} -> {now.get(k, 'absent')!r}" for k in changed)
@@ -62,10 +69,11 @@ def test_a_run_of_0_1_0_resumes_with_its_weights_counters_and_dataset(old_run):
     state = json.loads((old_run / "dataset" / "state.json").read_text())
     assert saved["counters"]["learner_updates"] == 20 and state["length"] == 121
     run = RunDir.resume(old_run, {"learner_updates": "24", "eval.layouts": "1"})
-    saved_config = json.loads((FIXTURES / old_run.name / "config.json").read_text())
-    reopened = json.loads(run.config.to_json())
-    assert {k: v for k, v in reopened.items() if k not in ("budget", "eval")} == \
-        {k: v for k, v in saved_config.items() if k not in ("budget", "eval")}
+    saved_config = _renamed(_flat(json.loads((FIXTURES / old_run.name / "config.json")
+                                             .read_text())))
+    reopened = _flat(json.loads(run.config.to_json()))
+    assert {k: v for k, v in reopened.items() if k.split(".")[0] not in ("budget", "eval")} == \
+        {k: v for k, v in saved_config.items() if k.split(".")[0] not in ("budget", "eval")}
     resumed = run.load_checkpoint()
     assert all(torch.equal(resumed["policy"][k], v) for k, v in saved["policy"].items())
     out = train(run)

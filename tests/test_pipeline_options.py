@@ -8,7 +8,7 @@ from pipeline.__main__ import main
 from pipeline.config.algorithms import ALGORITHMS, ALL, markdown_table
 from pipeline.config.errors import ConfigError
 from pipeline.config.resolve import help_text, make_config, preset
-from pipeline.config.options import RESUMABLE, options
+from pipeline.config.options import RENAMED, RENAMED_UNTIL, RESUMABLE, options
 from pipeline.runs.rundir import RunDir
 
 
@@ -215,3 +215,69 @@ def test_random_textures_take_their_own_defaults_unless_set(algo):
     assert "with world.textures=random or heldout, unless set: net.jitter=0.3" in help_text(algo)
     assert "unless set" not in help_text("target-dagger")
     assert make_config("target-dagger", {"textures": "random"}).net.jitter == 0.0
+
+
+#: A value other than the default for each renamed option's new key (its old spelling must give
+#: the same config).
+RENAMED_VALUES = {"target_net.mode": "soft", "target_net.interval": "7", "target_net.tau": "0.25"}
+
+
+def _algo_of(key: str) -> str:
+    return options()[key][2][0]
+
+
+@pytest.fixture
+def fresh_notes(monkeypatch):
+    """Forget the notices this process printed (each old name is noted once per process)."""
+    from pipeline.config import resolve as resolve_module
+
+    monkeypatch.setattr(resolve_module, "_NOTED", set())
+
+
+@pytest.mark.parametrize("old", sorted(RENAMED))
+def test_an_old_option_name_still_works_with_one_notice(old, capsys, fresh_notes):
+    new = RENAMED[old]
+    assert new in options() and old not in options()
+    assert set(RENAMED_VALUES) == set(RENAMED.values())
+    algo, value = _algo_of(new), RENAMED_VALUES[new]
+    assert make_config(algo, {old: value}) == make_config(algo, {new: value}) != make_config(algo)
+    make_config(algo, {old: value})
+    err = capsys.readouterr().err
+    assert err == f"note: option {old} is now {new}; the old name goes in {RENAMED_UNTIL}\n"
+    leaf = old.split(".")[-1]  # a bare old leaf too, where no option has that leaf now
+    if all(k.split(".")[-1] != leaf for k in options()):
+        assert make_config(algo, {leaf: value}) == make_config(algo, {new: value})
+        assert capsys.readouterr().err == (f"note: option {leaf} is now {new}; the old name "
+                                           f"goes in {RENAMED_UNTIL}\n")
+
+
+def test_help_shows_only_the_new_option_names():
+    for algo in ALL:
+        text = help_text(algo)
+        assert not [old for old in RENAMED if f"  {old}=" in text], algo
+
+
+def _spelled_the_old_way(saved: dict) -> dict:
+    """``saved`` (a config.json's tree) with every renamed key under its old name."""
+    old_of = {new: old for old, new in RENAMED.items()}
+    flat = {}
+    for name, value in saved.items():
+        flat.update({f"{name}.{leaf}": v for leaf, v in value.items()} if isinstance(value, dict)
+                    else {name: value})
+    out: dict = {}
+    for key, value in flat.items():
+        key = old_of.get(key, key)
+        group, _, leaf = key.rpartition(".")
+        (out.setdefault(group, {}) if group else out)[leaf] = value
+    return out
+
+
+@pytest.mark.parametrize("new", sorted(RENAMED_VALUES))
+def test_a_config_json_with_old_option_names_reopens_to_the_same_values(new, capsys):
+    from pipeline.config.resolve import reopen_config
+
+    config = make_config(_algo_of(new), {new: RENAMED_VALUES[new]})
+    old = _spelled_the_old_way(config.to_dict())
+    assert old != config.to_dict()
+    assert reopen_config(old) == config
+    assert capsys.readouterr().err == ""  # an old run opens silently

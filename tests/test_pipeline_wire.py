@@ -128,7 +128,7 @@ def test_wire_options_are_checked_and_the_maze_options_refused():
     assert make_config("wire-dqn-gt", {"reward": "end_to_end"}).wire.reward == "end_to_end"
     assert make_config("dqn", {"reward": "progress"}).world.reward == "progress"
     c = make_config("wire-dqn-ef")
-    assert (c.loss.gamma, c.optim.batch_size, c.target.interval) == (0.4, 256, 100)
+    assert (c.loss.gamma, c.optim.batch_size, c.target_net.interval) == (0.4, 256, 100)
     assert (c.explore.eps_init, c.explore.eps_end) == (1.0, 1e-4)
     assert make_config("wire-dqn-pixels").optim.batch_size == 64
 

@@ -96,7 +96,7 @@ _WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
          "world.image_size": (64, 64), "nodes.count": 1, "loss.gamma": 0.4,
          "wire.reward": "shaped", "optim.batch_size": 256, "optim.lr": 1e-3,
          "optim.lr_final": 0.1, "optim.max_grad_norm": 10.0, "replay.capacity": 1_000_000,
-         "replay.min_size": 2_000, "target.interval": 100, "explore.eps_init": 1.0,
+         "replay.min_size": 2_000, "target_net.interval": 100, "explore.eps_init": 1.0,
          "explore.eps_end": 1e-4, "explore.eps_frames": 100_000, "budget.minutes": 20.0,
          "eval.episodes": 1, "eval.every_minutes": 5.0}
 

@@ -242,7 +242,7 @@ class Explore:
 
 
 @dataclass
-class Target:
+class TargetNet:
     """DQN's target network."""
 
     mode: str = _opt("hard", "'hard' copy every interval updates or 'soft' Polyak averaging",
@@ -306,8 +306,8 @@ class Ray:
 
 
 GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
-          "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore, "target": Target,
-          "onpolicy": OnPolicy, "eval": Eval, "log": Log, "ray": Ray}
+          "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore,
+          "target_net": TargetNet, "onpolicy": OnPolicy, "eval": Eval, "log": Log, "ray": Ray}
 
 
 @dataclass
@@ -335,7 +335,7 @@ class Config:
     replay: Replay = field(default_factory=Replay)
     loss: Loss = field(default_factory=Loss)
     explore: Explore = field(default_factory=Explore)
-    target: Target = field(default_factory=Target)
+    target_net: TargetNet = field(default_factory=TargetNet)
     onpolicy: OnPolicy = field(default_factory=OnPolicy)
     eval: Eval = field(default_factory=Eval)
     log: Log = field(default_factory=Log)
@@ -369,6 +369,13 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
              "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
              "ray.num_cpus_per_node", "ray.num_gpus_learner")
+#: Options renamed since 0.1.0, old key -> new key: an override with the old key (or its bare
+#: leaf) still works until :data:`RENAMED_UNTIL` with a one-line notice on stderr, and a saved
+#: ``config.json`` that holds it reopens unchanged (:mod:`pipeline.config.resolve`); ``--help``
+#: lists the new keys only.
+RENAMED = {"target.mode": "target_net.mode", "target.interval": "target_net.interval",
+           "target.tau": "target_net.tau"}
+RENAMED_UNTIL = "0.3.0"
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
 ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch"}

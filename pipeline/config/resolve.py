@@ -10,18 +10,47 @@ evaluation may make; :func:`help_text` is ``--help``'s listing with an algorithm
 from __future__ import annotations
 
 import dataclasses
+import sys
 import typing
 
 from pipeline.config.algorithms import ALGORITHMS, MAZE_IMITATION, RANDOM_TEXTURES, algorithm
 from pipeline.config.errors import ConfigError
-from pipeline.config.options import ABSENT_MEANS, GROUPS, RESUMABLE, Config, options
+from pipeline.config.options import (ABSENT_MEANS, GROUPS, RENAMED, RENAMED_UNTIL, RESUMABLE,
+                                     Config, options)
+
+#: The old names a notice was printed for in this process (each is noted once).
+_NOTED: set[str] = set()
+
+
+def note_renamed(old: str, new: str, kind: str = "option") -> None:
+    """One line on stderr, once per process for each ``old``: its new name and when it goes."""
+    if old not in _NOTED:
+        _NOTED.add(old)
+        print(f"note: {kind} {old} is now {new}; the old name goes in {RENAMED_UNTIL}",
+              file=sys.stderr)
+
+
+def _renamed(key: str, known: dict) -> str:
+    """The new key of an old spelling in :data:`RENAMED` (``group.leaf`` or, where no leaf has
+    that name now, its bare leaf), with its notice; any other ``key`` unchanged."""
+    if key in known:
+        return key
+    leaves = {k.split(".")[-1] for k in known}
+    new = RENAMED.get(key) or next((n for o, n in RENAMED.items() if o.split(".")[-1] == key
+                                    and key not in leaves), None)
+    if new is None:
+        return key
+    note_renamed(key, new)
+    return new
 
 
 def resolve(key: str, algo: str) -> str:
-    """The full key of ``key`` for ``algo``: a bare leaf or a group name is looked up."""
+    """The full key of ``key`` for ``algo``: a bare leaf or a group name is looked up; an old
+    spelling (:data:`RENAMED`) is its new key, with a notice."""
     import difflib
 
     known = options()
+    key = _renamed(key, known)
     if key in GROUPS and f"{key}.count" in known:
         key = f"{key}.count"
     if key not in known:
@@ -113,7 +142,8 @@ def _texture_defaults(config: Config, given: set[str]) -> None:
 
 def reopen_config(saved: dict, overrides: dict | None = None, allowed=RESUMABLE,
                   source: str = "config.json") -> Config:
-    """The config a run saved (``config.json``) with ``overrides`` among ``allowed`` applied."""
+    """The config a run saved (``config.json``) with ``overrides`` among ``allowed`` applied;
+    a key the run saved under an old name (:data:`RENAMED`) is read as its new key, silently."""
     if not isinstance(saved, dict) or saved.get("algo") not in ALGORITHMS:
         raise ConfigError(f"{source} names no known algo (got {saved.get('algo') if isinstance(saved, dict) else saved!r}); "
                           f"it must be a config.json written by 'make train'")
@@ -125,7 +155,7 @@ def reopen_config(saved: dict, overrides: dict | None = None, allowed=RESUMABLE,
                               f"network); allowed: {', '.join(allowed)}")
     config = Config(algo=algo)
     known = options()
-    flat = _flatten(saved)
+    flat = {RENAMED.get(key, key): value for key, value in _flatten(saved).items()}
     for key, value in ABSENT_MEANS.items():
         if key not in flat and algo in known[key][2]:
             _set(config, key, value)

@@ -40,8 +40,8 @@ class DQNLearner:
         self.network = self.network.to(harness.device)
         self.loss = make_dqn_loss(self.network, gamma=cfg.loss.gamma,
                                   double_dqn=cfg.loss.double_dqn, loss_function=cfg.loss.function)
-        self.updater = make_target_updater(self.loss, mode=cfg.target.mode,
-                                           interval=cfg.target.interval, tau=cfg.target.tau)
+        self.updater = make_target_updater(self.loss, mode=cfg.target_net.mode,
+                                           interval=cfg.target_net.interval, tau=cfg.target_net.tau)
         self.optimiser = parts.make_optimiser(cfg, self.network.parameters())
         key, shape, dtype = networks.observation_spec(cfg)
         self.replay = FrameReplay(run_path / "replay", shape, cfg.replay.capacity,
