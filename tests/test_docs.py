@@ -62,7 +62,8 @@ def test_markdown_option_keys_exist(name):
     group = "|".join(options.GROUPS)
     quoted = re.findall(r"`((?:%s)\.[a-z_]+)(?:=[^`]*)?`" % group, text)  # `eval.episodes=8`
     args = re.findall(r"[ \"]((?:%s)\.[a-z_]+)=" % group, " ".join(re.findall(r'ARGS="[^"]*"', text)))
-    unknown = sorted(k for k in set(quoted) | set(args) if k not in known)
+    renamed = {old for old, new in options.RENAMED.items() if new in text}  # "X is now Y"
+    unknown = sorted(k for k in set(quoted) | set(args) if k not in known | renamed)
     assert not unknown, f"{name} names options that do not exist: {unknown}"
 
 

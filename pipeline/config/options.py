@@ -172,7 +172,7 @@ class Net:
 class Optim:
     """The learner's optimiser."""
 
-    optimizer: str = _opt("adam", "optimiser", choices=("adam", "sgd", "rmsprop"))
+    optimiser: str = _opt("adam", "optimiser", choices=("adam", "sgd", "rmsprop"))
     lr: float = _opt(1e-3, "learning rate at the start", lo=0, lo_open=True)
     lr_final: float = _opt(0.1, "learning rate at the end of the budget as a fraction of lr "
                            "(cosine decay over the budget; 1 = constant)", lo=0, hi=1)
@@ -374,7 +374,7 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
 #: ``config.json`` that holds it reopens unchanged (:mod:`pipeline.config.resolve`); ``--help``
 #: lists the new keys only.
 RENAMED = {"target.mode": "target_net.mode", "target.interval": "target_net.interval",
-           "target.tau": "target_net.tau"}
+           "target.tau": "target_net.tau", "optim.optimizer": "optim.optimiser"}
 RENAMED_UNTIL = "0.3.0"
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
