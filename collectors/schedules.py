@@ -143,34 +143,42 @@ class MinDaggerSchedule(Schedule):
 
 
 class DaggerSchedule(Schedule):
-    """DAgger with β decay: β = β0·γ^k, decayed after each trajectory (seed 001 §4.4, §5.5).
+    """DAgger with β decay: β = β0·γ^k, decayed after each agent run (seed 001 §4.4, §5.5).
 
     Args:
-        beta0: β of the first trajectory (0.9 in seed 001).
-        gamma: decay factor applied after each trajectory (0.95 in seed 001).
-        trajectories: seed 001's T, the trajectories of one iteration: β restarts at β0 every
-            T trajectories of a node, so β = β0·γ^(t mod T) (seed 001 §5.5: with a low T β
-            "never goes low"). ``None`` or 0: β decays for the whole run, β0·γ^t.
+        beta0: β of the first agent run (0.9 in seed 001).
+        gamma: decay factor applied after each agent run (0.95 in seed 001).
+        pass_runs: seed 001's T, the agent runs of one iteration (its "trajectories"): β
+            restarts at β0 every T runs of a node, so β = β0·γ^(t mod T) (seed 001 §5.5: with a
+            low T β "never goes low"). ``None`` or 0: β decays for the whole run, β0·γ^t.
+            ``trajectories=`` is its old name (a DeprecationWarning; it goes in 0.3.0).
         max_nodes: see :class:`Schedule`.
     """
 
     name = "beta-decay"
 
     def __init__(self, beta0: float = 0.9, gamma: float = 0.95,
-                 max_nodes: int = DEFAULT_MAX_NODES, trajectories: int | None = None):
+                 max_nodes: int = DEFAULT_MAX_NODES, pass_runs: int | None = None,
+                 trajectories: int | None = None):
         if not 0.0 <= beta0 <= 1.0:
             raise ValueError(f"beta0 must be in [0, 1], got {beta0}.")
         if not 0.0 < gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {gamma}.")
-        if trajectories is not None and int(trajectories) < 0:
-            raise ValueError(f"trajectories must be >= 0 (T per iteration; 0 = no restart), "
-                             f"got {trajectories}.")
+        if trajectories is not None:
+            import warnings
+
+            warnings.warn("DaggerSchedule(trajectories=) is now pass_runs=; the old name goes "
+                          "in 0.3.0", DeprecationWarning, stacklevel=2)
+            pass_runs = trajectories if pass_runs is None else pass_runs
+        if pass_runs is not None and int(pass_runs) < 0:
+            raise ValueError(f"pass_runs must be >= 0 (T per iteration; 0 = no restart), "
+                             f"got {pass_runs}.")
         super().__init__(max_nodes)
         self.beta0, self.gamma = float(beta0), float(gamma)
-        self.trajectories = int(trajectories or 0)
+        self.pass_runs = int(pass_runs or 0)
 
     def value(self, t: int) -> float:
-        k = t % self.trajectories if self.trajectories else t
+        k = t % self.pass_runs if self.pass_runs else t
         return self.beta0 * self.gamma ** k
 
 

@@ -41,22 +41,24 @@ def test_mindagger_alpha_can_decay_per_pass_through_the_training_mazes():
         MinDaggerSchedule(pass_runs=0)
 
 
-def test_dagger_beta_decays_after_each_trajectory():
+def test_dagger_beta_decays_after_each_agent_run():
     schedule = DaggerSchedule()
     betas = [schedule.start_run()[1] for _ in range(50)]
     assert betas == pytest.approx([0.9 * 0.95 ** k for k in range(50)])
     assert DaggerSchedule(beta0=0.5, gamma=0.8).value(3) == pytest.approx(0.5 * 0.8 ** 3)
 
 
-def test_dagger_beta_restarts_every_T_trajectories_of_a_node():
-    """Seed 001: T trajectories per iteration, beta decayed after each, beta0 again at the
-    next iteration; the nodes count their own trajectories."""
-    schedule = DaggerSchedule(beta0=0.9, gamma=0.95, trajectories=3)
+def test_dagger_beta_restarts_every_T_agent_runs_of_a_node():
+    """Seed 001: T agent runs ("trajectories") per iteration, beta decayed after each, beta0
+    again at the next iteration; the nodes count their own runs."""
+    schedule = DaggerSchedule(beta0=0.9, gamma=0.95, pass_runs=3)
     betas = [schedule.start_run(node=0)[1] for _ in range(7)]
     assert betas == pytest.approx([0.9, 0.9 * 0.95, 0.9 * 0.95 ** 2] * 2 + [0.9])
-    assert schedule.start_run(node=1)[1] == pytest.approx(0.9)  # node 1's first trajectory
-    with pytest.raises(ValueError, match="trajectories"):
-        DaggerSchedule(trajectories=-1)
+    assert schedule.start_run(node=1)[1] == pytest.approx(0.9)  # node 1's first agent run
+    with pytest.raises(ValueError, match="pass_runs"):
+        DaggerSchedule(pass_runs=-1)
+    with pytest.warns(DeprecationWarning, match="pass_runs"):  # the old name, until 0.3.0
+        assert DaggerSchedule(trajectories=3).pass_runs == 3
 
 
 def test_expert_and_deep_active_gates():

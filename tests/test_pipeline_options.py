@@ -220,7 +220,7 @@ def test_random_textures_take_their_own_defaults_unless_set(algo):
 #: A value other than the default for each renamed option's new key (its old spelling must give
 #: the same config).
 RENAMED_VALUES = {"target_net.mode": "soft", "target_net.interval": "7", "target_net.tau": "0.25",
-                  "optim.optimiser": "sgd"}
+                  "optim.optimiser": "sgd", "schedule.beta_pass_runs": "7"}
 
 
 def _algo_of(key: str) -> str:

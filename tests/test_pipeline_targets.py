@@ -33,7 +33,7 @@ def test_target_presets_train_on_seed_001s_protocol_and_evaluate_on_it():
     assert not parts.env_options(indifferent)["collision_ends_episode"]
     assert parts.env_options(indifferent, evaluation=True)["collision_ends_episode"]
     schedule, _ = parts.schedule_and_filter(cfg)
-    assert schedule.trajectories == 50 and schedule.beta0 == 0.9 and schedule.gamma == 0.95
+    assert schedule.pass_runs == 50 and schedule.beta0 == 0.9 and schedule.gamma == 0.95
     kind, options = networks.network_spec(cfg)
     assert kind == "siamese" and options["num_scenes"] == 8 and not options["shared_head"]
 

@@ -172,7 +172,7 @@ def schedule_and_filter(cfg):
     row, s = algorithm(cfg.algo), cfg.schedule
     kwargs = {"alpha-decay": {"decay": s.alpha_decay, "pass_runs": s.alpha_pass_runs or None},
               "beta-decay": {"beta0": s.beta0, "gamma": s.beta_decay,
-                             "trajectories": s.trajectories},
+                             "pass_runs": s.beta_pass_runs},
               "entropy-gate": {"threshold": s.entropy_threshold}}.get(row.schedule, {})
     if row.write_filter == "disagreement":
         kwargs.update(margin=cfg.replay.keep_margin, agreeing=cfg.replay.keep_agreeing,

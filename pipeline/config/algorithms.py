@@ -131,9 +131,9 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     Algorithm("bc", "imitation", "behaviour cloning: pi_t always drives, keep every state",
               "seed000", "nll", "expert", "all"),
     Algorithm("target-dagger", "imitation", "Deep DAgger (seed 001): the siamese network to "
-              "any target shown as an image; beta0 * 0.95^k over T = 50 trajectories, keep every "
+              "any target shown as an image; beta0 * 0.95^k over T = 50 agent runs, keep every "
               "state", "siamese", "nll", "beta-decay", "all",
-              preset={**_TARGET, "schedule.trajectories": 50}, world="target"),
+              preset={**_TARGET, "schedule.beta_pass_runs": 50}, world="target"),
     Algorithm("target-mindagger", "imitation", "MinDagger on the target task: the siamese "
               "network, alpha = 0.975^t mixture, keep the states where learner and the "
               "shortest-path expert disagree", "siamese", "nll", "alpha-decay", "disagreement",

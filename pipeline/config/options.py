@@ -131,11 +131,11 @@ class Schedule:
                                 algos=ALPHA, lo=0)
     beta0: float = _opt(0.9, "initial beta (probability that pi_t drives)", algos=BETA,
                         lo=0, hi=1)
-    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** k after k trajectories of "
+    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** k after k agent runs of "
                              "the node (seed 001's gamma)", algos=BETA, lo=0, hi=1)
-    trajectories: int = _opt(0, "seed 001's T: beta restarts at beta0 every T trajectories of "
-                             "a node (an iteration), so k counts within it; 0 = never "
-                             "restarts", algos=BETA, lo=0)
+    beta_pass_runs: int = _opt(0, "seed 001's T: beta restarts at beta0 every T agent runs of "
+                               "a node (an iteration), so k counts within it; 0 = never "
+                               "restarts", algos=BETA, lo=0)
     entropy_threshold: float = _opt(0.9, "entropy (nats) above which pi_t takes over and the "
                                     "state is kept", algos=("active-dagger",), lo=0)
 
@@ -374,7 +374,8 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
 #: ``config.json`` that holds it reopens unchanged (:mod:`pipeline.config.resolve`); ``--help``
 #: lists the new keys only.
 RENAMED = {"target.mode": "target_net.mode", "target.interval": "target_net.interval",
-           "target.tau": "target_net.tau", "optim.optimizer": "optim.optimiser"}
+           "target.tau": "target_net.tau", "optim.optimizer": "optim.optimiser",
+           "schedule.trajectories": "schedule.beta_pass_runs"}
 RENAMED_UNTIL = "0.3.0"
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
