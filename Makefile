@@ -37,14 +37,16 @@ RUN ?=
 eval: $(STAMP)
 	$(PY) -m pipeline eval RUN=$(RUN) $(ARGS)
 
-# Variants of a family, each on every seed, MINUTES per run (default 10), final evaluation on a
-# large held-out suite: make compare MINUTES=10 SEEDS=0,1,2 ALGOS=mindagger,dagger [FAMILY=rl|target]
+# The variants of a study, each on every seed, MINUTES per run (default 10), final evaluation on
+# a large held-out suite: make compare MINUTES=10 SEEDS=0,1,2 ALGOS=mindagger,dagger [STUDY=rl|target]
+# (FAMILY= is STUDY='s old name: taken with a notice until 0.3.0)
 MINUTES ?= 10
 SEEDS ?= 0
-FAMILY ?= imitation
+STUDY ?= imitation
+FAMILY ?=
 ALGOS ?=
 compare: $(STAMP)
-	$(PY) -m pipeline compare minutes=$(MINUTES) seeds=$(SEEDS) family=$(FAMILY) $(if $(ALGOS),algos=$(ALGOS)) $(ARGS)
+	$(PY) -m pipeline compare minutes=$(MINUTES) seeds=$(SEEDS) $(if $(FAMILY),family=$(FAMILY),study=$(STUDY)) $(if $(ALGOS),algos=$(ALGOS)) $(ARGS)
 
 show: $(STAMP)
 	$(PY) -m envs.show $(LAYOUT)

@@ -58,11 +58,12 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
                                   "episodes_csv=PATH.csv (one row per episode)"))
     evaluate.add_argument("options", nargs="*", help="RUN=<dir> and key=value options")
     evaluate.add_argument("--json", action="store_true", help="print the metrics as JSON")
-    compare = sub.add_parser("compare", help="train variants of a family on several seeds under "
+    compare = sub.add_parser("compare", help="train the variants of a study on several seeds under "
                              "one budget, evaluate each on a large held-out suite, write a table "
                              "with 95 %% intervals and a figure with bands",
-                             epilog="family=imitation|rl, algos=a,b (imitation: its algorithms; "
-                             "rl: ppo, ppo-no-depth, a3c, a3c-no-depth), seeds=0,1,2, level=0.5; "
+                             epilog="study=imitation|rl|target, algos=a,b (imitation: its "
+                             "algorithms; rl: ppo, ppo-no-depth, a3c, a3c-no-depth), seeds=0,1,2, "
+                             "level=0.5; "
                              "other options (key=value) as for train, given to every run")
     compare.add_argument("options", nargs="*", help="key=value options, e.g. minutes=10 seeds=0,1")
     robust = sub.add_parser("robustness", help="seed 002's Tables 4.3-4.6 for a buzz-wire run: "

@@ -1,4 +1,4 @@
-"""``make compare FAMILY=target``: seed 001's Table 1 and Figure 4 from our presets and
+"""``make compare STUDY=target``: seed 001's Table 1 and Figure 4 from our presets and
 baselines, each run driven on trained targets, held-out targets and (where its network can)
 held-out scenes."""
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.studies.compare import FAMILIES, compare, compare_options
+from pipeline.studies.compare import STUDIES, compare, compare_options
 from pipeline.studies.compare_target import pool
 from pipeline.reporting.bars import Bar, draw_bars
 from pipeline.reporting.plot import MARGIN_TOP, PALETTE
@@ -18,7 +18,7 @@ def test_compare_target_writes_table1_and_figure4_with_each_suite(tmp_path):
     o = {"eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
          "minutes": "0", "log.every_updates": "5", "image_size": "16,32", "time_limit": "3",
          "runs_dir": str(tmp_path), "run_name": "tg", "learner_updates": "5",
-         "eval.video": "false", "deterministic": "true", "family": "target",
+         "eval.video": "false", "deterministic": "true", "study": "target",
          "algos": "target-dagger,target-random", "final_layouts": "1"}
     folder = compare(o, **compare_options(o))
     dagger, walk = folder / "target-dagger-seed0", folder / "target-random-seed0"
@@ -43,14 +43,14 @@ def test_compare_target_writes_table1_and_figure4_with_each_suite(tmp_path):
     assert (folder / "figure4.png").stat().st_size > 1000
 
 
-def test_the_target_family_compares_every_preset_and_baseline_in_both_collision_modes():
-    fam = FAMILIES["target"]
-    modes = {(v.algo, v.overrides.get("world.collisions", "end")) for v in fam.variants}
+def test_the_target_study_compares_every_preset_and_baseline_in_both_collision_modes():
+    study = STUDIES["target"]
+    modes = {(v.algo, v.overrides.get("world.collisions", "end")) for v in study.variants}
     assert {("target-dagger", "end"), ("target-dagger", "ignore"), ("target-mindagger", "end"),
             ("target-mindagger", "ignore"), ("target-a3c", "end"),
             ("target-random", "end")} == modes
-    assert fam.final_suite == "target-train"
-    assert fam.extra_suites == ("target-heldout-targets", "target-heldout-scenes")
+    assert study.final_suite == "target-train"
+    assert study.extra_suites == ("target-heldout-targets", "target-heldout-scenes")
 
 
 def test_pool_weights_lengths_by_successes_and_rates_by_episodes():

@@ -279,7 +279,7 @@ def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(
                  "deterministic": "true",  # in this process: no workers to start, 4 quick runs
                  "seeds": "0,1", "algos": "mindagger,dagger", "final_layouts": "2"}
     options = compare_options(overrides)
-    assert options == {"family": "imitation", "algos": ("mindagger", "dagger"), "seeds": (0, 1),
+    assert options == {"study": "imitation", "algos": ("mindagger", "dagger"), "seeds": (0, 1),
                        "final_layouts": 2}
     folder = compare(overrides, **options)
     table = (folder / "comparison.md").read_text()
@@ -336,7 +336,7 @@ def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(t
 
     overrides = {**COMMON, **FAMILY["ac"], "runs_dir": str(tmp_path), "run_name": "rl",
                  "frames": "64", "eval.video": "false", "deterministic": "true",
-                 "family": "rl", "final_layouts": "1"}
+                 "study": "rl", "final_layouts": "1"}
     folder = compare(overrides, **compare_options(overrides))
     table = (folder / "comparison.md").read_text()
     assert "| ppo |" in table and "| ppo-no-depth |" in table and "frames to 50%" in table
@@ -354,8 +354,26 @@ def test_compare_refuses_bad_lists_before_training(tmp_path):
 
     with pytest.raises(ConfigError, match="seeds='0,x'"):
         compare_options({"seeds": "0,x"})
-    with pytest.raises(ConfigError, match="not in family 'imitation'"):
+    with pytest.raises(ConfigError, match="not in study 'imitation'"):
         compare({"runs_dir": str(tmp_path)}, algos=("mindagger", "ppo"))
-    with pytest.raises(ConfigError, match="family='vision'"):
+    with pytest.raises(ConfigError, match="study='vision'"):
+        compare({"runs_dir": str(tmp_path)}, study="vision")
+    with pytest.warns(DeprecationWarning, match="study="), \
+            pytest.raises(ConfigError, match="study='vision'"):  # the old keyword, until 0.3.0
         compare({"runs_dir": str(tmp_path)}, family="vision")
     assert not any(tmp_path.iterdir())  # nothing was created
+
+
+def test_compare_takes_family_as_the_old_name_of_study(monkeypatch, capsys):
+    """``family=`` (``make compare FAMILY=rl``) is ``study=`` until 0.3.0, with one notice."""
+    from pipeline.config import resolve as resolve_module
+    from pipeline.studies import compare as compare_module
+
+    monkeypatch.setattr(resolve_module, "_NOTED", set())
+    assert compare_module.compare_options({"family": "rl"})["study"] == "rl"
+    assert compare_module.compare_options({"family": "rl"})["study"] == "rl"
+    assert capsys.readouterr().err == ("note: option family is now study; the old name goes "
+                                       "in 0.3.0\n")
+    assert compare_module.compare_options({"study": "target"})["study"] == "target"
+    with pytest.warns(DeprecationWarning, match="STUDIES"):
+        assert compare_module.FAMILIES is compare_module.STUDIES

@@ -44,7 +44,7 @@ def test_first_reaching_and_bands():
 
 
 def test_summary_table_and_figure_from_finished_runs(tmp_path):
-    from pipeline.studies.compare import FAMILIES, Variant, write_summary
+    from pipeline.studies.compare import STUDIES, Variant, write_summary
     from pipeline.runs.files import write_metrics_row
 
     variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}
@@ -55,7 +55,7 @@ def test_summary_table_and_figure_from_finished_runs(tmp_path):
                 write_metrics_row(path / "metrics.csv", {"evaluation": row, "success": share,
                                                          "dataset_size": scale * (row + 1 + seed)})
             runs[(v, seed)] = {"path": str(path), "final": {"successes": k, "episodes": 100}}
-    folder = write_summary(tmp_path, FAMILIES["imitation"], variants, seeds, runs)
+    folder = write_summary(tmp_path, STUDIES["imitation"], variants, seeds, runs)
     table = (folder / "comparison.md").read_text()
     mind = next(line for line in table.splitlines() if line.startswith("| mindagger |"))
     assert "75 (" in mind and "225/300 (70–80 %)" in mind and "3/3" in mind
@@ -67,7 +67,7 @@ def test_summary_table_and_figure_from_finished_runs(tmp_path):
 
 
 def test_slow_runs_are_named_against_their_variants_median(tmp_path):
-    from pipeline.studies.compare import FAMILIES, Variant, write_summary
+    from pipeline.studies.compare import STUDIES, Variant, write_summary
     from pipeline.runs.files import write_metrics_row
 
     variants, seeds, runs = [Variant("mindagger", "mindagger"), Variant("dagger", "dagger")], (0, 1, 2), {}
@@ -79,7 +79,7 @@ def test_slow_runs_are_named_against_their_variants_median(tmp_path):
                                                      "dataset_size": 1000 * (seed + 1),
                                                      "learner_updates": count})
             runs[(v, seed)] = {"path": str(path), "final": {"successes": 90, "episodes": 100}}
-    table = (write_summary(tmp_path, FAMILIES["imitation"], variants, seeds, runs)
+    table = (write_summary(tmp_path, STUDIES["imitation"], variants, seeds, runs)
              / "comparison.md").read_text()
     # 10,000 is 36 % of 28,000; dagger's 21,000 is 78 % of its median 27,000: not slow
     assert "mindagger seed 2: 10,000 learner updates, 36 % of its variant's median (28,000)" in table

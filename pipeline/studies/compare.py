@@ -1,10 +1,12 @@
-"""``make compare``: variants of a family trained on several seeds under one budget, each seed's
-policy driven on a large held-out suite, summarised with 95 % intervals.
+"""``make compare``: the variants of a study trained on several seeds under one budget, each
+seed's policy driven on a large held-out suite, summarised with 95 % intervals.
 
-``compare(overrides, family=..., algos=..., seeds=...)`` trains every (variant, seed) in
-``<runs_dir>/compare-<time>/<variant>-seed<k>/`` with the same options, then evaluates each
-run's ``policy.pt`` on the family's final suite (imitation: ``course-test-100``, one episode a
-course; RL: ``labmaze-test-20``, two seeded spawns a layout; target: ``target-train``, then
+A study (:data:`STUDIES`: ``imitation``, ``rl``, ``target``) is a group of variants to compare
+(``make compare STUDY=rl``, ``study=rl``; ``FAMILY=``/``family=`` are its old name, taken with
+a notice until 0.3.0). ``compare(overrides, study=..., algos=..., seeds=...)`` trains every
+(variant, seed) in ``<runs_dir>/compare-<time>/<variant>-seed<k>/`` with the same options,
+then evaluates each run's ``policy.pt`` on the study's final suite (imitation:
+``course-test-100``, one episode a course; RL: ``labmaze-test-20``, two seeded spawns a layout; target: ``target-train``, then
 ``target-heldout-targets`` and ``target-heldout-scenes``, five starts a pair) and writes beside
 them:
 
@@ -22,7 +24,7 @@ them:
 * per run, ``final-episodes.csv`` (and ``final-episodes-<suite>.csv``): one row per episode of
   its final evaluation (:func:`pipeline.eval.session.episode_record`), for reading runs course by
   course;
-* the family's own report where it has one (target: seed 001's Table 1 and Figure 4,
+* the study's own report where it has one (target: seed 001's Table 1 and Figure 4,
   :mod:`pipeline.studies.compare_target`).
 
 The same command with the same ``log.run_name`` carries on: a run that has its
@@ -58,29 +60,29 @@ class Variant:
 
 
 @dataclass(frozen=True)
-class Family:
+class Study:
     variants: tuple
-    """Every variant the family can compare (``algos=`` picks among their names)."""
+    """Every variant the study can compare (``algos=`` picks among their names)."""
     final_suite: str
     final_episodes: int
     x: str
     """The x of the success curves and of the 'first reached' column: a metrics.csv column."""
     overrides: dict = field(default_factory=dict)
-    """Options every run of the family gets (before the user's)."""
+    """Options every run of the study gets (before the user's)."""
     extra_suites: tuple = ()
     """Suites each run is also driven on (``final-eval-<suite>.json``); a suite the run's
     network cannot drive (a per-scene head on strange scenes) is recorded as skipped."""
     report: str = ""
-    """``module:function`` writing the family's own tables and figures beside the comparison:
-    ``function(folder, family, variants, seeds, runs)``."""
+    """``module:function`` writing the study's own tables and figures beside the comparison:
+    ``function(folder, study, variants, seeds, runs)``."""
 
 
-FAMILIES = {
-    "imitation": Family(tuple(Variant(a, a) for a in MAZE_IMITATION), "course-test-100", 1,
+STUDIES = {
+    "imitation": Study(tuple(Variant(a, a) for a in MAZE_IMITATION), "course-test-100", 1,
                         "dataset_size"),
     # Seed 003's question is how fast PPO learns to navigate with and without the depth
     # losses: the runs train and are evaluated on the same 20 larger layouts, random spawns.
-    "rl": Family((Variant("ppo", "ppo"), Variant("ppo-no-depth", "ppo", {"loss.depth_coef": 0}),
+    "rl": Study((Variant("ppo", "ppo"), Variant("ppo-no-depth", "ppo", {"loss.depth_coef": 0}),
                   Variant("a3c", "a3c"), Variant("a3c-no-depth", "a3c", {"loss.depth_coef": 0})),
                  "labmaze-test-20", 2, "frames",
                  {"world.train_suite": "labmaze-test-20", "world.test_suite": "labmaze-test-20",
@@ -88,7 +90,7 @@ FAMILIES = {
     # Seed 001's Table 1 and Figure 4: every preset and baseline of the target task, each
     # collision mode, on trained targets, held-out targets and (shared head only) held-out
     # scenes; the random walk trains nothing: its budget is 2,048 frames of collection.
-    "target": Family((Variant("target-dagger", "target-dagger"),
+    "target": Study((Variant("target-dagger", "target-dagger"),
                       Variant("target-dagger-ignore", "target-dagger",
                               {"world.collisions": "ignore"}),
                       Variant("target-mindagger", "target-mindagger"),
@@ -102,8 +104,8 @@ FAMILIES = {
                      report="pipeline.studies.compare_target:write_target_report"),
 }
 DEFAULT_ALGOS = {"imitation": MAZE_IMITATION, "rl": ("ppo", "ppo-no-depth"),
-                 "target": tuple(v.name for v in FAMILIES["target"].variants)}
-assert all(v.algo in MAZE_IMITATION + AC + TARGET for f in FAMILIES.values() for v in f.variants)
+                 "target": tuple(v.name for v in STUDIES["target"].variants)}
+assert all(v.algo in MAZE_IMITATION + AC + TARGET for f in STUDIES.values() for v in f.variants)
 
 
 def parse_list(text: str, what: str, convert=str) -> tuple:
@@ -119,10 +121,16 @@ def parse_list(text: str, what: str, convert=str) -> tuple:
 
 
 def compare_options(overrides: dict) -> dict:
-    """Take the comparison's own keys (``family``, ``algos``, ``seeds``, ``level``,
+    """Take the comparison's own keys (``study``, ``algos``, ``seeds``, ``level``,
     ``final_layouts``) out of
-    ``overrides``; what is left are training options for every run."""
-    out = {"family": overrides.pop("family", "imitation") or "imitation"}
+    ``overrides``; what is left are training options for every run. ``family=`` is ``study=``'s
+    old name (a notice; it goes in 0.3.0)."""
+    if "family" in overrides:
+        from pipeline.config.resolve import note_renamed
+
+        note_renamed("family", "study")
+        overrides.setdefault("study", overrides.pop("family"))
+    out = {"study": overrides.pop("study", "imitation") or "imitation"}
     if algos := overrides.pop("algos", ""):
         out["algos"] = parse_list(algos, "algos")
     out["seeds"] = parse_list(overrides.pop("seeds", "0") or "0", "seeds", int)
@@ -142,28 +150,35 @@ def compare_options(overrides: dict) -> dict:
     return out
 
 
-def plan(family: str = "imitation", algos=None, seeds=(0,)) -> tuple[Family, list[Variant]]:
-    """The family and the variants ``algos`` names (default: the family's usual ones)."""
-    if family not in FAMILIES:
-        raise ConfigError(f"family={family!r} is unknown; use one of {', '.join(FAMILIES)}")
-    fam = FAMILIES[family]
-    known = {v.name: v for v in fam.variants}
-    names = tuple(algos) if algos else DEFAULT_ALGOS[family]
+def plan(study: str = "imitation", algos=None, seeds=(0,)) -> tuple[Study, list[Variant]]:
+    """The study and the variants ``algos`` names (default: the study's usual ones)."""
+    if study not in STUDIES:
+        raise ConfigError(f"study={study!r} is unknown; use one of {', '.join(STUDIES)}")
+    name, study = study, STUDIES[study]
+    known = {v.name: v for v in study.variants}
+    names = tuple(algos) if algos else DEFAULT_ALGOS[name]
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise ConfigError(f"algos: {', '.join(unknown)} not in family {family!r}; use some of "
+        raise ConfigError(f"algos: {', '.join(unknown)} not in study {name!r}; use some of "
                           f"{', '.join(known)}")
     if not seeds:
         raise ConfigError("seeds is empty; give one or more, e.g. seeds=0,1,2")
-    return fam, [known[n] for n in names]
+    return study, [known[n] for n in names]
 
 
-def compare(overrides: dict, family: str = "imitation", algos=None, seeds=(0,),
-            level: float = 0.5, final_layouts: int = 0) -> Path:
-    """Train and evaluate every (variant, seed); return the comparison folder.
-    ``final_layouts`` > 0 drives only that many layouts of the final suite (quick checks)."""
-    fam, variants = plan(family, algos, seeds)
-    configs = {(v.name, s): make_config(v.algo, {**fam.overrides, **overrides, **v.overrides,
+def compare(overrides: dict, study: str = "imitation", algos=None, seeds=(0,),
+            level: float = 0.5, final_layouts: int = 0, family: str | None = None) -> Path:
+    """Train and evaluate every (variant, seed) of ``study``; return the comparison folder.
+    ``final_layouts`` > 0 drives only that many layouts of the final suite (quick checks);
+    ``family=`` is ``study=``'s old name (a DeprecationWarning; it goes in 0.3.0)."""
+    if family is not None:
+        import warnings
+
+        warnings.warn("compare(family=) is now compare(study=); the old name goes in 0.3.0",
+                      DeprecationWarning, stacklevel=2)
+        study = family
+    study, variants = plan(study, algos, seeds)
+    configs = {(v.name, s): make_config(v.algo, {**study.overrides, **overrides, **v.overrides,
                                                  "seed": s})
                for s in seeds for v in variants}  # every option checked before any training;
     # seed by seed, so a drift of the machine's speed over the hours touches every variant
@@ -175,8 +190,8 @@ def compare(overrides: dict, family: str = "imitation", algos=None, seeds=(0,),
         _check_earlier(folder / config.log.run_name, config)  # before any training
     runs = {}
     for key, config in configs.items():
-        runs[key] = _train_and_evaluate(config, fam, final_layouts)
-    return write_summary(folder, fam, variants, seeds, runs, level)
+        runs[key] = _train_and_evaluate(config, study, final_layouts)
+    return write_summary(folder, study, variants, seeds, runs, level)
 
 
 def _check_earlier(path: Path, config) -> None:
@@ -208,7 +223,7 @@ def _leaves(config) -> dict:
     return out
 
 
-def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
+def _train_and_evaluate(config, study: Study, final_layouts: int = 0) -> dict:
     """Train and evaluate one (variant, seed), reusing what an earlier ``compare`` with the
     same folder left: a run with its final evaluation is read back, a cut-off one resumed;
     an extra suite not yet driven is driven (no training)."""
@@ -223,13 +238,13 @@ def _train_and_evaluate(config, fam: Family, final_layouts: int = 0) -> dict:
         train(RunDir.resume(path))
     else:
         train(RunDir.create(config))
-    suites = {suite: _final_eval(path, suite, fam, final_layouts, name)
-              for suite, name in ((fam.final_suite, "final-eval.json"),
-                                  *((s, f"final-eval-{s}.json") for s in fam.extra_suites))}
-    return {"path": str(path), "final": suites[fam.final_suite], "suites": suites}
+    suites = {suite: _final_eval(path, suite, study, final_layouts, name)
+              for suite, name in ((study.final_suite, "final-eval.json"),
+                                  *((s, f"final-eval-{s}.json") for s in study.extra_suites))}
+    return {"path": str(path), "final": suites[study.final_suite], "suites": suites}
 
 
-def _final_eval(path: Path, suite: str, fam: Family, final_layouts: int, name: str) -> dict:
+def _final_eval(path: Path, suite: str, study: Study, final_layouts: int, name: str) -> dict:
     """The run's metrics on ``suite`` (read back from ``name`` when an earlier call wrote it);
     ``{"skipped": why}`` where the run's network cannot drive that suite."""
     from pipeline.eval.trained import evaluate_run
@@ -237,13 +252,13 @@ def _final_eval(path: Path, suite: str, fam: Family, final_layouts: int, name: s
     out = path / name
     if out.exists():
         return json.loads(out.read_text())
-    options = {"world.test_suite": suite, "eval.episodes": fam.final_episodes,
+    options = {"world.test_suite": suite, "eval.episodes": study.final_episodes,
                "eval.layouts": final_layouts, "eval.video": False}
     records = []
     try:
         metrics = json_metrics(evaluate_run(RunDir.read(path, options), records=records))
     except ConfigError as err:
-        if suite == fam.final_suite:
+        if suite == study.final_suite:
             raise
         print(f"compare: {path.name} not driven on {suite}: {err}", flush=True)
         metrics = {"skipped": str(err)}
@@ -254,7 +269,7 @@ def _final_eval(path: Path, suite: str, fam: Family, final_layouts: int, name: s
     return metrics
 
 
-def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
+def write_summary(folder: Path, study: Study, variants, seeds, runs: dict,
                   level: float = 0.5) -> Path:
     """Write comparison.md, comparison.json and comparison.png from finished ``runs``
     (``{(variant, seed): {"path": run dir, "final": its final-suite metrics}}``)."""
@@ -264,27 +279,27 @@ def write_summary(folder: Path, fam: Family, variants, seeds, runs: dict,
         for seed in seeds:
             run = runs[(v.name, seed)]
             metrics = read_metrics(Path(run["path"]) / "metrics.csv")
-            x, y = metrics.get(fam.x), metrics.get("success")
+            x, y = metrics.get(study.x), metrics.get("success")
             final = run["final"]
             summary.results.append(stats.SeedResult(
                 seed=seed, successes=int(round(final["successes"])),
-                episodes=int(final["episodes"]), states=_last(metrics, fam.x),
+                episodes=int(final["episodes"]), states=_last(metrics, study.x),
                 to_level=stats.first_reaching(x, y, level) if x is not None else math.nan,
                 updates=_last(metrics, "learner_updates")))
             if x is not None and y is not None:
                 curves[v.name].append((x, y))
         summaries[v.name] = summary
-    table = comparison_table(summaries, fam, level, len(seeds))
+    table = comparison_table(summaries, study, level, len(seeds))
     (folder / "comparison.md").write_text(table)
     (folder / "comparison.json").write_text(json.dumps(
-        {"family_x": fam.x, "final_suite": fam.final_suite, "level": level,
+        {"family_x": study.x, "final_suite": study.final_suite, "level": level,
          "variants": {n: [json_metrics(asdict(r)) for r in s.results]
                       for n, s in summaries.items()}}, indent=1, allow_nan=False) + "\n")
-    draw_bands(curves, folder / "comparison.png", fam.x, len(seeds))
+    draw_bands(curves, folder / "comparison.png", study.x, len(seeds))
     print(table)
-    if fam.report:
-        module, function = fam.report.split(":")
-        getattr(importlib.import_module(module), function)(folder, fam, variants, seeds, runs)
+    if study.report:
+        module, function = study.report.split(":")
+        getattr(importlib.import_module(module), function)(folder, study, variants, seeds, runs)
     return folder
 
 
@@ -294,9 +309,9 @@ def _last(metrics: dict, column: str) -> float:
     return float(values[-1]) if values is not None and len(values) else math.nan
 
 
-def comparison_table(summaries: dict, fam: Family, level: float, n_seeds: int) -> str:
-    unit = "states" if fam.x == "dataset_size" else "frames"
-    head = (f"Final success on `{fam.final_suite}` ({fam.final_episodes} episode(s) per layout),"
+def comparison_table(summaries: dict, study: Study, level: float, n_seeds: int) -> str:
+    unit = "states" if study.x == "dataset_size" else "frames"
+    head = (f"Final success on `{study.final_suite}` ({study.final_episodes} episode(s) per layout),"
             f" {n_seeds} seed(s) per variant: mean over seeds with its t-interval, pooled episodes"
             f" with their Wilson interval; {unit} at the end and where in-training success first"
             f" reached {level:.0%} (seeds that reached it).\n\n")
@@ -365,3 +380,16 @@ def draw_bands(curves: dict, out_png: Path, x: str, n_seeds: int) -> Path:
                ylim=(0.0, 1.0), xlog=True, title=f"in-training success vs {X_LABELS[x]} (log): "
                f"mean of {n_seeds} seed(s), 95 % band")
     return save_png(out_png, image)
+
+
+def __getattr__(name):
+    """``FAMILIES`` and ``Family`` are :data:`STUDIES` and :class:`Study` now; the old names
+    still resolve, with a DeprecationWarning, until 0.3.0."""
+    new = {"FAMILIES": "STUDIES", "Family": "Study"}.get(name)
+    if new is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import warnings
+
+    warnings.warn(f"pipeline.studies.compare.{name} is now {new}; the old name goes in 0.3.0",
+                  DeprecationWarning, stacklevel=2)
+    return globals()[new]

@@ -1,4 +1,4 @@
-"""``make compare FAMILY=target``'s own report: seed 001's Table 1 (trajectory length by
+"""``make compare STUDY=target``'s own report: seed 001's Table 1 (trajectory length by
 algorithm) and Figure 4 (success on trained vs untrained targets, each collision mode), for our
 presets and baselines beside the seed's figures.
 
@@ -69,15 +69,15 @@ def _run_facts(path: Path) -> dict:
             else math.nan}
 
 
-def gather(fam, variants, seeds, runs: dict) -> dict:
+def gather(study, variants, seeds, runs: dict) -> dict:
     """``{variant: {"facts": [per seed], "suites": {suite: pooled}}}``."""
-    suites = (fam.final_suite, *fam.extra_suites)
+    suites = (study.final_suite, *study.extra_suites)
     out = {}
     for v in variants:
         per_seed = [runs[(v.name, s)] for s in seeds]
         out[v.name] = {"facts": [_run_facts(Path(r["path"])) for r in per_seed],
                        "suites": {suite: pool([r.get("suites", {}).get(suite, {"skipped": ""})
-                                               if suite != fam.final_suite else r["final"]
+                                               if suite != study.final_suite else r["final"]
                                                for r in per_seed])
                                   for suite in suites}}
     return out
@@ -94,11 +94,11 @@ def _num(value: float, digits: int = 1) -> str:
     return f"{value:,.{digits}f}" if value is not None and math.isfinite(value) else "n/a"
 
 
-def table1(report: dict, fam, n_seeds: int) -> str:
-    suites = (fam.final_suite, *fam.extra_suites)
-    trained = fam.final_suite
+def table1(report: dict, study, n_seeds: int) -> str:
+    suites = (study.final_suite, *study.extra_suites)
+    trained = study.final_suite
     head = (f"Seed 001's Table 1 and Figure 4 as measured here: {n_seeds} seed(s) per variant, "
-            f"{fam.final_episodes} episode(s) per start/target pair of each suite, seed 001's test "
+            f"{study.final_episodes} episode(s) per start/target pair of each suite, seed 001's test "
             "protocol (a contact is a failure, at most 500 steps). Trajectory length: steps of "
             f"the successful episodes on {SUITE_TITLES.get(trained, trained)} (seed 001's "
             "measure); all episodes: the mean steps of every episode, failures included.\n\n")
@@ -123,10 +123,10 @@ def table1(report: dict, fam, n_seeds: int) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def draw_figure4(report: dict, fam, out_png: Path, n_seeds: int) -> Path:
+def draw_figure4(report: dict, study, out_png: Path, n_seeds: int) -> Path:
     from pipeline.reporting.bars import Bar, draw_bars
 
-    suites = (fam.final_suite, *fam.extra_suites)
+    suites = (study.final_suite, *study.extra_suites)
     groups = {name: [Bar(p["success"], p["success_lo"], p["success_hi"]) if p else Bar(math.nan)
                      for p in (entry["suites"][s] for s in suites)]
               for name, entry in report.items()}
@@ -135,9 +135,9 @@ def draw_figure4(report: dict, fam, out_png: Path, n_seeds: int) -> Path:
                            "95 % Wilson intervals)", ylabel="success")
 
 
-def write_target_report(folder: Path, fam, variants, seeds, runs: dict) -> None:
-    report = gather(fam, variants, seeds, runs)
-    table = table1(report, fam, len(seeds))
+def write_target_report(folder: Path, study, variants, seeds, runs: dict) -> None:
+    report = gather(study, variants, seeds, runs)
+    table = table1(report, study, len(seeds))
     (folder / "table1.md").write_text(table)
     with open(folder / "comparison.md", "a") as out:
         out.write("\n" + table)
@@ -145,5 +145,5 @@ def write_target_report(folder: Path, fam, variants, seeds, runs: dict) -> None:
         {name: {"facts": [json_metrics(f) for f in e["facts"]],
                 "suites": {s: json_metrics(p) for s, p in e["suites"].items()}}
          for name, e in report.items()}, indent=1, allow_nan=False) + "\n")
-    draw_figure4(report, fam, folder / "figure4.png", len(seeds))
+    draw_figure4(report, study, folder / "figure4.png", len(seeds))
     print(table)
