@@ -67,14 +67,14 @@ def test_damaged_foreign_and_crafted_files_end_with_one_line_naming_them(tmp_pat
     one_line(capsys, rc, 2, "config.json", "--algo mindagger, not --algo dqn", "drop --algo")
 
     whole = run.path / "whole.pt"
-    torch.save({"policy": {"w": torch.zeros(1000)}, "optimiser": {}, "counters": {}, "family": {}},
-               whole)
+    torch.save({"policy": {"w": torch.zeros(1000)}, "optimiser": {}, "counters": {},
+                "loop_state": {}}, whole)
     run.checkpoint_path.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
     one_line(capsys, main(resume), 2, "last.pt", "cannot be loaded", "previous.pt")  # in train()
     torch.save({"weights": torch.zeros(3)}, run.checkpoint_path)
     one_line(capsys, main(resume), 2, "last.pt", "not a mindagger checkpoint")
-    torch.save({"policy": {"w": torch.zeros(3)}, "optimiser": {}, "counters": {}, "family": {}},
-               run.checkpoint_path)
+    torch.save({"policy": {"w": torch.zeros(3)}, "optimiser": {}, "counters": {},
+                "loop_state": {}}, run.checkpoint_path)
     one_line(capsys, main(resume), 2, "last.pt", "does not fit this run's network")
 
     marker = tmp_path / "created-by-unpickling"

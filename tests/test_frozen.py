@@ -68,6 +68,7 @@ def test_a_run_of_0_1_0_resumes_with_its_weights_counters_and_dataset(old_run):
     saved = torch.load(old_run / "checkpoints" / "last.pt", weights_only=True)
     state = json.loads((old_run / "dataset" / "state.json").read_text())
     assert saved["counters"]["learner_updates"] == 20 and state["length"] == 121
+    assert "family" in saved and "loop_state" not in saved  # 0.1.0's key of the loop's state
     run = RunDir.resume(old_run, {"learner_updates": "24", "eval.layouts": "1"})
     saved_config = _renamed(_flat(json.loads((FIXTURES / old_run.name / "config.json")
                                              .read_text())))
@@ -81,7 +82,9 @@ def test_a_run_of_0_1_0_resumes_with_its_weights_counters_and_dataset(old_run):
     assert out["states_seen"] >= state["states_seen"][0]  # the old dataset was reopened
     rows = read_metrics(old_run / "metrics.csv")  # the old row kept, the count went on from 20
     assert rows["evaluation"].tolist() == [0, 1] and rows["learner_updates"].tolist() == [20, 24]
-    after = torch.load(old_run / "checkpoints" / "last.pt", weights_only=True)["policy"]
+    after = torch.load(old_run / "checkpoints" / "last.pt", weights_only=True)
+    assert after["loop_state"]["schedule"]["name"] == saved["family"]["schedule"]["name"]
+    after = after["policy"]
     fresh = {k: v for k, v in networks.build_network(*networks.network_spec(run.config))
              .state_dict().items()}
     weights = [k for k, v in saved["policy"].items() if v.is_floating_point() and v.dim() > 1]

@@ -72,7 +72,7 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     updates = 0 if algo in UNTRAINED else UPDATES
     assert first["learner_updates"] == updates
     saved = torch.load(run.checkpoint_path, weights_only=True)
-    assert set(saved) == {"policy", "optimiser", "counters", "family"}
+    assert set(saved) == {"policy", "optimiser", "counters", "loop_state"}
     moved = trainable(saved["policy"], fresh)
     assert moved and any(not torch.equal(v, initial[k]) for k, v in moved.items()) \
         != (algo in UNTRAINED), "no trainable parameter moved (or a baseline's did)"
@@ -232,7 +232,7 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
     run = RunDir.resume(tmp_path / "k", {"minutes": "0", "learner_updates": str(target)})
     result = train(run)
     assert result["learner_updates"] == target
-    assert result["dataset_size"] >= held["family"]["dataset_size"] > 0
+    assert result["dataset_size"] >= held["loop_state"]["dataset_size"] > 0
 
 
 def _children(pid: int) -> list[int]:
@@ -264,7 +264,7 @@ def _alive(pid: int) -> bool:
 
 def _has_states(checkpoint: Path) -> bool:
     try:
-        return torch.load(checkpoint, weights_only=True)["family"]["dataset_size"] > 0
+        return torch.load(checkpoint, weights_only=True)["loop_state"]["dataset_size"] > 0
     except (FileNotFoundError, EOFError, RuntimeError):
         return False
 

@@ -166,7 +166,7 @@ def test_make_train_mindagger_on_ray_nodes_trains_and_checkpoints_their_runs(tmp
     row = train(run)
     assert row["learner_updates"] == 30 and row["dataset_size"] > 0 and row["weight_pushes"] > 0
     saved = torch.load(run.checkpoint_path, weights_only=True)
-    assert int(saved["family"]["schedule"]["runs"].sum()) == row["agent_runs"] > 0
+    assert int(saved["loop_state"]["schedule"]["runs"].sum()) == row["agent_runs"] > 0
     # resumed, the nodes' run counters go on from the checkpoint's (α reads them)
     again = train(RunDir.resume(run.path, {"learner_updates": "40"}))
     assert again["learner_updates"] == 40 and again["agent_runs"] >= row["agent_runs"]

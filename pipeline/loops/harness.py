@@ -4,7 +4,7 @@ A loop builds its parts, then hands the harness what it needs and calls :meth:`H
 once per iteration::
 
     h = Harness(run)                                      # seeding, threads, device, counters
-    family_state = h.restore(network, optimiser)          # None for a new run
+    loop_state = h.restore(network, optimiser)            # None for a new run
     with h.session(nodes, policy, network, optimiser, state=..., columns=...):
         while not h.done():
             ...collect / update...                        # the family's own region
@@ -12,7 +12,7 @@ once per iteration::
 
 The harness owns what the loops used to repeat: the budget (minutes, agent runs, frames,
 updates), the cosine learning rate, one checkpoint layout (``policy`` + ``optimiser`` +
-``counters`` + ``family``) and ``policy.pt``, training scalars to the logger every
+``counters`` + ``loop_state``) and ``policy.pt``, training scalars to the logger every
 ``log.every_updates`` updates, evaluation in its own process on a snapshot of the weights
 (:class:`pipeline.eval.process.Evaluator`: the learner never waits for it), the metrics rows,
 figures and videos, and the progress bar. Fail-safe (:mod:`pipeline.runs.safety`): the loops step
@@ -114,7 +114,7 @@ class Harness:
 
     # -- checkpoints ----------------------------------------------------------------------------
     def restore(self, network: torch.nn.Module, optimiser) -> dict | None:
-        """Load the last checkpoint into ``network`` and ``optimiser``; its family state."""
+        """Load the last checkpoint into ``network`` and ``optimiser``; the loop's own state."""
         state = self.run.load_checkpoint()
         if state is None:
             return None
@@ -127,7 +127,7 @@ class Harness:
                               f"network and optimiser ({first}); it belongs to another run: "
                               "restore the run's own checkpoint or remove it") from None
         self.counters.update(state["counters"])
-        return state["family"]
+        return state["loop_state"]
 
     def checkpoint(self) -> bool:
         """``checkpoints/last.pt`` (one layout for every family; the one it replaces becomes
@@ -140,14 +140,14 @@ class Harness:
         room = sum(p.stat().st_size for p in (self.run.checkpoint_path, self.run.policy_path)
                    if p.exists())
         safety.check_space(self.run.path, room + 2**20, "before writing a checkpoint")
-        family = s["state"]()  # the stores' cursors in any case: what was collected is kept
+        loop_state = s["state"]()  # the stores' cursors in any case: what was collected is kept
         weights = {k: v.detach().cpu() for k, v in s["network"].state_dict().items()}
         optimiser = s["optimiser"].state_dict()
         if self.nonfinite.tainted or not safety.all_finite(weights, optimiser["state"]):
             self.nonfinite.tainted = True
             return False
         self.run.save_checkpoint({"policy": weights, "optimiser": optimiser,
-                                  "counters": dict(self.counters), "family": family})
+                                  "counters": dict(self.counters), "loop_state": loop_state})
         kind, options = networks.network_spec(self.config)
         self.run.save_policy(kind, options, weights, {"counters": dict(self.counters)})
         return True
@@ -196,9 +196,10 @@ class Harness:
         (budget, Ctrl-C or a failure) the final evaluation, node shutdown and checkpoint.
 
         ``policy``: the nodes' policy module (its ``state_dict()`` is what the evaluation
-        loads); ``network``/``optimiser``: what the checkpoint holds; ``state()``: the family's
-        own checkpoint state (plain data); ``columns()``: the family's metrics columns;
-        ``train_keys``: the training scalars every row reports (their means since the last).
+        loads); ``network``/``optimiser``: what the checkpoint holds; ``state()``: the loop's
+        own checkpoint state (plain data: ``loop_state``); ``columns()``: the family's metrics
+        columns; ``train_keys``: the training scalars every row reports (their means since the
+        last).
         """
         from pipeline.eval.process import Evaluator
 

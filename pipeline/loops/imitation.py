@@ -39,10 +39,10 @@ def train(run: RunDir) -> dict:
     loss = NLLLoss(networks.network_module(kind, net))
     optimiser = parts.make_optimiser(cfg, net.parameters())
     schedule, write_filter = parts.schedule_and_filter(cfg)
-    family = h.restore(net, optimiser)
-    if family is not None:
-        schedule.load_state_dict(family["schedule"])
-    dataset = _open_dataset(cfg, run, write_filter, family)
+    loop_state = h.restore(net, optimiser)
+    if loop_state is not None:
+        schedule.load_state_dict(loop_state["schedule"])
+    dataset = _open_dataset(cfg, run, write_filter, loop_state)
     # after a kill -9 the dataset holds runs finished after the checkpoint: count them too
     schedule.runs.copy_(torch.maximum(schedule.runs, dataset_runs(dataset)))
     acting = h.acting_copy(net)
@@ -105,13 +105,13 @@ def train(run: RunDir) -> dict:
     return h.last_row
 
 
-def _open_dataset(cfg, run: RunDir, write_filter, family: dict | None):
+def _open_dataset(cfg, run: RunDir, write_filter, loop_state: dict | None):
     """The run's dataset, reopened on resume; a missing or damaged state file is a
     :class:`~pipeline.config.errors.ConfigError` naming it (never an empty dataset)."""
     try:
         return make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
                             capacity=cfg.replay.capacity, seed=cfg.seed,
                             **parts.dataset_columns(cfg),
-                            expected_size=(family or {}).get("dataset_size", 0))
+                            expected_size=(loop_state or {}).get("dataset_size", 0))
     except DatasetStateError as err:
         raise ConfigError(f"RESUME: {err}") from None

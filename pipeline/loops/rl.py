@@ -37,9 +37,9 @@ def train(run: RunDir) -> dict:
     hooks(run.config).before_budget(run, print)  # e.g. a wire-dqn-ef run's own FENet
     cfg, h = run.config, Harness(run)
     learner = LEARNERS[algorithm(cfg.algo).loss](cfg, h, run.path)
-    family = h.restore(learner.network, learner.optimiser)
-    if family is not None:
-        learner.load_state(family)
+    loop_state = h.restore(learner.network, learner.optimiser)
+    if loop_state is not None:
+        learner.load_state(loop_state)
     acting = h.acting_copy(learner.network)
     policy = parts.PolicyFactory(cfg, "nodes").wrap(acting)
     learner.attach(policy)

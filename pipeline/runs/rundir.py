@@ -5,7 +5,7 @@ Layout::
     config.json          the effective options of the run (pipeline.config.options)
     metrics.csv          one row per evaluation (pipeline.reporting.figures)
     policy.pt            the network: state dict + what rebuilds it (torch.load weights_only)
-    checkpoints/last.pt  one layout for every family: policy, optimiser, counters, family state
+    checkpoints/last.pt  one layout for every family: policy, optimiser, counters, loop_state
     checkpoints/previous.pt  the checkpoint before (kept when last.pt is replaced)
     logs/                the TorchRL logger's output (csv, tensorboard, wandb, mlflow)
     dataset/ | replay/   the MinDagger dataset (imitation) | DQN's frame replay
@@ -45,7 +45,9 @@ from pipeline.runs.files import repair_csv, write_atomic
 from pipeline.worlds import hooks
 
 POLICY_FORMAT = "mindagger-policy/1"
-CHECKPOINT_KEYS = ("policy", "optimiser", "counters", "family")
+CHECKPOINT_KEYS = ("policy", "optimiser", "counters", "loop_state")
+#: Checkpoint keys renamed since 0.1.0, old -> new: a checkpoint written with the old key loads.
+CHECKPOINT_RENAMED = {"family": "loop_state"}
 #: Files a resume repairs when their last line was cut short (a kill or a full disk mid-write).
 CSV_FILES = ("metrics.csv", "episodes.csv")
 #: Lock files this process holds: resolved run directory -> open descriptor.
@@ -129,7 +131,9 @@ class RunDir:
 
     def load_checkpoint(self) -> dict | None:
         """The last checkpoint, loaded with ``weights_only=True`` (tensors and plain data);
-        ``previous.pt`` where a crash came between its two renames and left no ``last.pt``."""
+        ``previous.pt`` where a crash came between its two renames and left no ``last.pt``. A
+        key saved under an old name (:data:`CHECKPOINT_RENAMED`: 0.1.0's ``"family"``) is read
+        as its new one."""
         path = self.checkpoint_path
         if not path.exists():
             if not self.previous_path.exists():
@@ -137,6 +141,10 @@ class RunDir:
             path = self.previous_path
         state = _load(path, "RESUME", f"replace it with {self.previous_path.name} (the "
                       f"checkpoint before: mv {self.previous_path} {path}) or remove it")
+        if isinstance(state, dict):
+            for old, new in CHECKPOINT_RENAMED.items():
+                if old in state and new not in state:
+                    state[new] = state.pop(old)
         if not isinstance(state, dict) or not set(CHECKPOINT_KEYS) <= set(state):
             raise ConfigError(f"RESUME: {path} is not a mindagger checkpoint (it lacks "
                               f"{', '.join(CHECKPOINT_KEYS)}); remove it or restore the file")
