@@ -172,7 +172,7 @@ def schedule_and_filter(cfg):
     row, s = algorithm(cfg.algo), cfg.schedule
     kwargs = {"alpha-decay": {"decay": s.alpha_decay, "pass_runs": s.alpha_pass_runs or None},
               "beta-decay": {"beta0": s.beta0, "gamma": s.beta_decay,
-                             "trajectories": s.trajectories},
+                             "pass_runs": s.beta_pass_runs},
               "entropy-gate": {"threshold": s.entropy_threshold}}.get(row.schedule, {})
     if row.write_filter == "disagreement":
         kwargs.update(margin=cfg.replay.keep_margin, agreeing=cfg.replay.keep_agreeing,
@@ -250,12 +250,12 @@ def _is_depth_head(module) -> bool:
 
 
 def make_optimiser(cfg, parameters) -> torch.optim.Optimizer:
-    """``optim.optimizer`` at ``optim.lr`` with ``optim.weight_decay`` (every family). Adam and
+    """``optim.optimiser`` at ``optim.lr`` with ``optim.weight_decay`` (every family). Adam and
     SGD use PyTorch's fused kernels (one pass over all the parameters: Adam's step on the
     seed-000 network takes a fifth of the per-parameter loop's time on one CPU thread), RMSprop
     the multi-tensor one; the update rule is the same."""
     o = cfg.optim
     kind = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD,
-            "rmsprop": torch.optim.RMSprop}[o.optimizer]
+            "rmsprop": torch.optim.RMSprop}[o.optimiser]
     fast = {"foreach": True} if kind is torch.optim.RMSprop else {"fused": True}
     return kind(parameters, lr=o.lr, weight_decay=o.weight_decay, **fast)

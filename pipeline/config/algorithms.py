@@ -96,7 +96,7 @@ _WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
          "world.image_size": (64, 64), "nodes.count": 1, "loss.gamma": 0.4,
          "wire.reward": "shaped", "optim.batch_size": 256, "optim.lr": 1e-3,
          "optim.lr_final": 0.1, "optim.max_grad_norm": 10.0, "replay.capacity": 1_000_000,
-         "replay.min_size": 2_000, "target.interval": 100, "explore.eps_init": 1.0,
+         "replay.min_size": 2_000, "target_net.interval": 100, "explore.eps_init": 1.0,
          "explore.eps_end": 1e-4, "explore.eps_frames": 100_000, "budget.minutes": 20.0,
          "eval.episodes": 1, "eval.every_minutes": 5.0}
 
@@ -131,9 +131,9 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
     Algorithm("bc", "imitation", "behaviour cloning: pi_t always drives, keep every state",
               "seed000", "nll", "expert", "all"),
     Algorithm("target-dagger", "imitation", "Deep DAgger (seed 001): the siamese network to "
-              "any target shown as an image; beta0 * 0.95^k over T = 50 trajectories, keep every "
+              "any target shown as an image; beta0 * 0.95^k over T = 50 agent runs, keep every "
               "state", "siamese", "nll", "beta-decay", "all",
-              preset={**_TARGET, "schedule.trajectories": 50}, world="target"),
+              preset={**_TARGET, "schedule.beta_pass_runs": 50}, world="target"),
     Algorithm("target-mindagger", "imitation", "MinDagger on the target task: the siamese "
               "network, alpha = 0.975^t mixture, keep the states where learner and the "
               "shortest-path expert disagree", "siamese", "nll", "alpha-decay", "disagreement",

@@ -131,11 +131,11 @@ class Schedule:
                                 algos=ALPHA, lo=0)
     beta0: float = _opt(0.9, "initial beta (probability that pi_t drives)", algos=BETA,
                         lo=0, hi=1)
-    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** k after k trajectories of "
+    beta_decay: float = _opt(0.95, "beta = beta0 * beta_decay ** k after k agent runs of "
                              "the node (seed 001's gamma)", algos=BETA, lo=0, hi=1)
-    trajectories: int = _opt(0, "seed 001's T: beta restarts at beta0 every T trajectories of "
-                             "a node (an iteration), so k counts within it; 0 = never "
-                             "restarts", algos=BETA, lo=0)
+    beta_pass_runs: int = _opt(0, "seed 001's T: beta restarts at beta0 every T agent runs of "
+                               "a node (an iteration), so k counts within it; 0 = never "
+                               "restarts", algos=BETA, lo=0)
     entropy_threshold: float = _opt(0.9, "entropy (nats) above which pi_t takes over and the "
                                     "state is kept", algos=("active-dagger",), lo=0)
 
@@ -172,7 +172,7 @@ class Net:
 class Optim:
     """The learner's optimiser."""
 
-    optimizer: str = _opt("adam", "optimiser", choices=("adam", "sgd", "rmsprop"))
+    optimiser: str = _opt("adam", "optimiser", choices=("adam", "sgd", "rmsprop"))
     lr: float = _opt(1e-3, "learning rate at the start", lo=0, lo_open=True)
     lr_final: float = _opt(0.1, "learning rate at the end of the budget as a fraction of lr "
                            "(cosine decay over the budget; 1 = constant)", lo=0, hi=1)
@@ -242,7 +242,7 @@ class Explore:
 
 
 @dataclass
-class Target:
+class TargetNet:
     """DQN's target network."""
 
     mode: str = _opt("hard", "'hard' copy every interval updates or 'soft' Polyak averaging",
@@ -306,8 +306,8 @@ class Ray:
 
 
 GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
-          "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore, "target": Target,
-          "onpolicy": OnPolicy, "eval": Eval, "log": Log, "ray": Ray}
+          "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore,
+          "target_net": TargetNet, "onpolicy": OnPolicy, "eval": Eval, "log": Log, "ray": Ray}
 
 
 @dataclass
@@ -335,7 +335,7 @@ class Config:
     replay: Replay = field(default_factory=Replay)
     loss: Loss = field(default_factory=Loss)
     explore: Explore = field(default_factory=Explore)
-    target: Target = field(default_factory=Target)
+    target_net: TargetNet = field(default_factory=TargetNet)
     onpolicy: OnPolicy = field(default_factory=OnPolicy)
     eval: Eval = field(default_factory=Eval)
     log: Log = field(default_factory=Log)
@@ -369,6 +369,14 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
              "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
              "ray.num_cpus_per_node", "ray.num_gpus_learner")
+#: Options renamed since 0.1.0, old key -> new key: an override with the old key (or its bare
+#: leaf) still works until :data:`RENAMED_UNTIL` with a one-line notice on stderr, and a saved
+#: ``config.json`` that holds it reopens unchanged (:mod:`pipeline.config.resolve`); ``--help``
+#: lists the new keys only.
+RENAMED = {"target.mode": "target_net.mode", "target.interval": "target_net.interval",
+           "target.tau": "target_net.tau", "optim.optimizer": "optim.optimiser",
+           "schedule.trajectories": "schedule.beta_pass_runs"}
+RENAMED_UNTIL = "0.3.0"
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
 ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch"}

@@ -46,7 +46,7 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     updates = 0 if algo in UNTRAINED else UPDATES
     assert first["learner_updates"] == updates
     saved = torch.load(run.checkpoint_path, weights_only=True)
-    assert set(saved) == {"policy", "optimiser", "counters", "family"}
+    assert set(saved) == {"policy", "optimiser", "counters", "loop_state"}
     moved = trainable(saved["policy"], fresh)
     assert moved and any(not torch.equal(v, initial[k]) for k, v in moved.items()) \
         != (algo in UNTRAINED), "no trainable parameter moved (or a baseline's did)"
@@ -166,7 +166,7 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
     run = RunDir.resume(tmp_path / "k", {"minutes": "0", "learner_updates": str(target)})
     result = train(run)
     assert result["learner_updates"] == target
-    assert result["dataset_size"] >= held["family"]["dataset_size"] > 0
+    assert result["dataset_size"] >= held["loop_state"]["dataset_size"] > 0
 
 
 def _children(pid: int) -> list[int]:
@@ -198,7 +198,7 @@ def _alive(pid: int) -> bool:
 
 def _has_states(checkpoint: Path) -> bool:
     try:
-        return torch.load(checkpoint, weights_only=True)["family"]["dataset_size"] > 0
+        return torch.load(checkpoint, weights_only=True)["loop_state"]["dataset_size"] > 0
     except (FileNotFoundError, EOFError, RuntimeError):
         return False
 
@@ -213,7 +213,7 @@ def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(
                  "deterministic": "true",  # in this process: no workers to start, 4 quick runs
                  "seeds": "0,1", "algos": "mindagger,dagger", "final_layouts": "2"}
     options = compare_options(overrides)
-    assert options == {"family": "imitation", "algos": ("mindagger", "dagger"), "seeds": (0, 1),
+    assert options == {"study": "imitation", "algos": ("mindagger", "dagger"), "seeds": (0, 1),
                        "final_layouts": 2}
     folder = compare(overrides, **options)
     table = (folder / "comparison.md").read_text()
@@ -270,7 +270,7 @@ def test_compare_rl_family_runs_ppo_with_and_without_depth_on_the_larger_mazes(t
 
     overrides = {**COMMON, **FAMILY["ac"], "runs_dir": str(tmp_path), "run_name": "rl",
                  "frames": "64", "eval.video": "false", "deterministic": "true",
-                 "family": "rl", "final_layouts": "1"}
+                 "study": "rl", "final_layouts": "1"}
     folder = compare(overrides, **compare_options(overrides))
     table = (folder / "comparison.md").read_text()
     assert "| ppo |" in table and "| ppo-no-depth |" in table and "frames to 50%" in table
@@ -288,8 +288,26 @@ def test_compare_refuses_bad_lists_before_training(tmp_path):
 
     with pytest.raises(ConfigError, match="seeds='0,x'"):
         compare_options({"seeds": "0,x"})
-    with pytest.raises(ConfigError, match="not in family 'imitation'"):
+    with pytest.raises(ConfigError, match="not in study 'imitation'"):
         compare({"runs_dir": str(tmp_path)}, algos=("mindagger", "ppo"))
-    with pytest.raises(ConfigError, match="family='vision'"):
+    with pytest.raises(ConfigError, match="study='vision'"):
+        compare({"runs_dir": str(tmp_path)}, study="vision")
+    with pytest.warns(DeprecationWarning, match="study="), \
+            pytest.raises(ConfigError, match="study='vision'"):  # the old keyword, until 0.3.0
         compare({"runs_dir": str(tmp_path)}, family="vision")
     assert not any(tmp_path.iterdir())  # nothing was created
+
+
+def test_compare_takes_family_as_the_old_name_of_study(monkeypatch, capsys):
+    """``family=`` (``make compare FAMILY=rl``) is ``study=`` until 0.3.0, with one notice."""
+    from pipeline.config import resolve as resolve_module
+    from pipeline.studies import compare as compare_module
+
+    monkeypatch.setattr(resolve_module, "_NOTED", set())
+    assert compare_module.compare_options({"family": "rl"})["study"] == "rl"
+    assert compare_module.compare_options({"family": "rl"})["study"] == "rl"
+    assert capsys.readouterr().err == ("note: option family is now study; the old name goes "
+                                       "in 0.3.0\n")
+    assert compare_module.compare_options({"study": "target"})["study"] == "target"
+    with pytest.warns(DeprecationWarning, match="STUDIES"):
+        assert compare_module.FAMILIES is compare_module.STUDIES
