@@ -5,6 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 ALGO ?=
 ARGS ?=
+# RUN=<run dir> names an existing run on every target (train resumes it); RESUME= is 0.1.0's
+# spelling for train, kept until 0.3.0.
+RUN ?=
 RESUME ?=
 
 .PHONY: setup test bench train eval compare show clean
@@ -32,10 +35,9 @@ bench: $(STAMP)
 	@set -e; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b; done
 
 train: $(STAMP)
-	$(PY) -m pipeline train $(if $(ALGO),--algo $(ALGO)) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
+	$(PY) -m pipeline train $(if $(ALGO),--algo $(ALGO)) $(if $(RUN),RUN=$(RUN)) $(if $(RESUME),--resume $(RESUME)) $(ARGS)
 
 # Held-out metrics (with 95 % intervals) of a trained run: make eval RUN=runs/<dir> ARGS="episodes=3"
-RUN ?=
 eval: $(STAMP)
 	$(PY) -m pipeline eval RUN=$(RUN) $(ARGS)
 
@@ -48,7 +50,7 @@ STUDY ?= imitation
 FAMILY ?=
 ALGOS ?=
 compare: $(STAMP)
-	$(PY) -m pipeline compare minutes=$(MINUTES) seeds=$(SEEDS) $(if $(FAMILY),family=$(FAMILY),study=$(STUDY)) $(if $(ALGOS),algos=$(ALGOS)) $(ARGS)
+	$(PY) -m pipeline compare $(if $(RUN),RUN=$(RUN)) minutes=$(MINUTES) seeds=$(SEEDS) $(if $(FAMILY),family=$(FAMILY),study=$(STUDY)) $(if $(ALGOS),algos=$(ALGOS)) $(ARGS)
 
 show: $(STAMP)
 	$(PY) -m envs.show $(LAYOUT)

@@ -253,7 +253,7 @@ def write_state(path: Path, payload: dict) -> None:
         write_json(path, payload)
     except OSError as err:
         raise OSError(err.errno, f"cannot write {path} ({err.strerror}): the disk may be full; "
-                      "free space, then RESUME= the run") from None
+                      "free space, then resume the run with RUN=<run dir>") from None
 
 
 def read_state(directory: Path, capacity: int) -> dict | None:

@@ -105,7 +105,7 @@ def death_reason(exitcode: int | None, directory: str | Path | None) -> str:
     code = exitcode if exitcode is not None else 0
     if code == -signal.SIGBUS:
         return (f"was killed by SIGBUS writing a memory-mapped file (the disk holding "
-                f"{directory} may be full: free space, then RESUME= the run)")
+                f"{directory} may be full: free space, then resume the run with RUN=<run dir>)")
     if code < 0:
         try:
             name = signal.Signals(-code).name
@@ -128,4 +128,4 @@ def _disk_hint(directory) -> str:
     if free >= LOW_DISK_BYTES:
         return ""
     return (f"; only {free // 2 ** 20} MiB are free on the disk holding {directory}: the disk "
-            "may be full: free space, then RESUME= the run")
+            "may be full: free space, then resume the run with RUN=<run dir>")

@@ -1,12 +1,14 @@
 """The command line::
 
-    python -m pipeline train --algo NAME [--resume RUN_DIR] [key=value ...]
+    python -m pipeline train --algo NAME [key=value ...]
+    python -m pipeline train RUN=runs/<dir> [key=value ...]        (resumes that run)
     python -m pipeline eval RUN=runs/<dir> [suite=... textures=... episodes=... layouts=...
                                             video=true|PATH.mp4 episodes_csv=PATH.csv] [--json]
-    python -m pipeline compare [key=value ...]
+    python -m pipeline compare [RUN=runs/<study dir>] [key=value ...]
     python -m pipeline robustness RUN=runs/<dir> [fenet=PATH] [layouts=N] [workers=2]
 
-Options are those of :mod:`pipeline.config.options` (``--algo NAME --help`` lists an algorithm's
+``RUN=<dir>`` names an existing run directory on every command (a study's folder for
+``compare``; FENet's CLI takes it too). Options are those of :mod:`pipeline.config.options` (``--algo NAME --help`` lists an algorithm's
 options with its defaults). A bad option, a damaged or foreign run file, a run directory in use
 by another process, a broken off-screen GL set-up or too little free space ends the command
 with one line on stderr and exit status 2 before any work starts (no run directory is created,
@@ -24,7 +26,7 @@ from pathlib import Path
 
 from pipeline.config.algorithms import ALGORITHMS
 from pipeline.config.errors import ConfigError, RunStopped
-from pipeline.config.resolve import help_text, make_config, parse_overrides
+from pipeline.config.resolve import help_text, make_config, note_renamed, parse_overrides
 
 #: Short names ``pipeline eval`` takes for its options.
 EVAL_ALIASES = {"suite": "world.test_suite", "textures": "world.test_textures",
@@ -46,11 +48,12 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train an agent", formatter_class=raw,
                            epilog=f"options of --algo {algo} (key=value):\n{help_text(algo)}")
     train.add_argument("--algo", choices=tuple(ALGORITHMS), default=None,
-                       help="algorithm (default mindagger; with --resume, the run's own, which a "
-                       "given --algo must match; the options listed below are those of the "
+                       help="algorithm (default mindagger; with RUN=<dir>, the run's own, which "
+                       "a given --algo must match; the options listed below are those of the "
                        "--algo given)")
-    train.add_argument("--resume", default="", help="run directory to continue")
-    train.add_argument("options", nargs="*", help="key=value options (see below)")
+    train.add_argument("--resume", default="", help=argparse.SUPPRESS)  # 0.1.0's RUN=, until 0.3.0
+    train.add_argument("options", nargs="*", help="RUN=<run dir> to resume it, and key=value "
+                       "options (see below)")
     evaluate = sub.add_parser("eval", help="evaluate a trained run on held-out layouts",
                               formatter_class=raw, epilog=(
                                   "RUN=<run dir> and, optionally, suite=, textures=, episodes=, "
@@ -61,7 +64,8 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
     compare = sub.add_parser("compare", help="train the variants of a study on several seeds under "
                              "one budget, evaluate each on a large held-out suite, write a table "
                              "with 95 %% intervals and a figure with bands",
-                             epilog="study=imitation|rl|target, algos=a,b (imitation: its "
+                             epilog="RUN=<study dir> (default <log.runs_dir>/compare-<time>), "
+                             "study=imitation|rl|target, algos=a,b (imitation: its "
                              "algorithms; rl: ppo, ppo-no-depth, a3c, a3c-no-depth), seeds=0,1,2, "
                              "level=0.5; "
                              "other options (key=value) as for train, given to every run")
@@ -85,7 +89,7 @@ def main(argv=None) -> int:
     except ValueError as err:
         if not _damaged_store(err):
             raise
-        print(f"error: RESUME: {err}", file=sys.stderr)
+        print(f"error: resume: {err}", file=sys.stderr)
         return 2
     except RunStopped as err:
         print(f"error: {err}", file=sys.stderr)
@@ -111,6 +115,7 @@ def _command(args) -> int:
     if args.command == "compare":
         from pipeline.studies.compare import compare, compare_options
 
+        _study_folder(overrides)
         options = compare_options(overrides)  # every run is checked before any trains
         print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
         return 0
@@ -125,16 +130,36 @@ def _command(args) -> int:
 def _open_run(args, overrides):
     from pipeline.runs.rundir import RunDir
 
+    run_dir = _run_arg(overrides)
     if args.resume:
-        return RunDir.resume(args.resume, overrides, algo=args.algo)
+        note_renamed("--resume DIR", "RUN=DIR", kind="argument")
+        run_dir = run_dir or args.resume
+    if run_dir:
+        if not (Path(run_dir) / "config.json").is_file():
+            raise ConfigError(f"RUN={run_dir}: no run there (no config.json) to resume; start a "
+                              "new run with log.runs_dir=<folder> log.run_name=<name>")
+        return RunDir.resume(run_dir, overrides, algo=args.algo)
     return RunDir.create(make_config(args.algo or "mindagger", overrides))
+
+
+def _run_arg(overrides: dict) -> str:
+    """The run directory a command names: ``RUN=<dir>`` (``run=`` too)."""
+    return overrides.pop("RUN", "") or overrides.pop("run", "")
+
+
+def _study_folder(overrides: dict) -> None:
+    """``compare RUN=<dir>``: the study's folder, i.e. ``log.runs_dir`` its parent and
+    ``log.run_name`` its name."""
+    folder = _run_arg(overrides)
+    if folder:
+        overrides["log.runs_dir"], overrides["log.run_name"] = str(Path(folder).parent), Path(folder).name
 
 
 def _eval(overrides: dict, as_json: bool) -> int:
     from pipeline.runs.rundir import RunDir
     from pipeline.eval.trained import evaluate_run
 
-    run_dir = overrides.pop("RUN", "") or overrides.pop("run", "")
+    run_dir = _run_arg(overrides)
     if not run_dir:
         raise ConfigError("give the run to evaluate: RUN=runs/<dir> (make eval RUN=...)")
     video = overrides.pop("video", "false")

@@ -203,7 +203,7 @@ def _check_nodes(config) -> None:
         return _check_ray(config)
     if config.nodes.restart:
         _fail("nodes.restart", "true", "it replaces dead Ray actors: add nodes.backend=ray (a "
-              "local node that dies stops the run, which make train RESUME=<run> resumes)")
+              "local node that dies stops the run, which make train RUN=<run> resumes)")
     if config.ray.num_gpus_learner:
         _fail("ray.num_gpus_learner", config.ray.num_gpus_learner, "it reserves GPUs in a Ray "
               "cluster: add nodes.backend=ray, or use device=cuda with local nodes")

@@ -123,7 +123,7 @@ class Harness:
             optimiser.load_state_dict(state["optimiser"])
         except (RuntimeError, ValueError, KeyError, TypeError) as err:
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise ConfigError(f"RESUME: {self.run.checkpoint_path} does not fit this run's "
+            raise ConfigError(f"resume: {self.run.checkpoint_path} does not fit this run's "
                               f"network and optimiser ({first}); it belongs to another run: "
                               "restore the run's own checkpoint or remove it") from None
         self.counters.update(state["counters"])

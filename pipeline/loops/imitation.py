@@ -114,4 +114,4 @@ def _open_dataset(cfg, run: RunDir, write_filter, loop_state: dict | None):
                             **parts.dataset_columns(cfg),
                             expected_size=(loop_state or {}).get("dataset_size", 0))
     except DatasetStateError as err:
-        raise ConfigError(f"RESUME: {err}") from None
+        raise ConfigError(f"resume: {err}") from None

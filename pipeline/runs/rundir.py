@@ -75,7 +75,7 @@ class RunDir:
             hold_lock(path)
             if (path / "config.json").exists():
                 raise ConfigError(f"run directory {path} already holds a run; resume it with "
-                                  f"RESUME={path} or choose another log.run_name")
+                                  f"RUN={path} or choose another log.run_name")
             write_atomic(path / "config.json", config.to_json().encode())
             return cls(path, config)
 
@@ -91,7 +91,7 @@ class RunDir:
         if algo and isinstance(saved, dict) and saved.get("algo") not in (None, algo):
             raise ConfigError(f"{path / 'config.json'} is a run of --algo {saved['algo']}, not "
                               f"--algo {algo}; drop --algo or give --algo {saved['algo']} (make "
-                              f"train ALGO={saved['algo']} RESUME={path}) to resume it")
+                              f"train ALGO={saved['algo']} RUN={path}) to resume it")
         config = reopen_config(saved, overrides, RESUMABLE, source=str(path / "config.json"))
         preflight(config, path, resuming=True)
         hold_lock(path)  # before anything is written
@@ -139,14 +139,14 @@ class RunDir:
             if not self.previous_path.exists():
                 return None
             path = self.previous_path
-        state = _load(path, "RESUME", f"replace it with {self.previous_path.name} (the "
+        state = _load(path, "resume", f"replace it with {self.previous_path.name} (the "
                       f"checkpoint before: mv {self.previous_path} {path}) or remove it")
         if isinstance(state, dict):
             for old, new in CHECKPOINT_RENAMED.items():
                 if old in state and new not in state:
                     state[new] = state.pop(old)
         if not isinstance(state, dict) or not set(CHECKPOINT_KEYS) <= set(state):
-            raise ConfigError(f"RESUME: {path} is not a mindagger checkpoint (it lacks "
+            raise ConfigError(f"resume: {path} is not a mindagger checkpoint (it lacks "
                               f"{', '.join(CHECKPOINT_KEYS)}); remove it or restore the file")
         return state
 
@@ -194,7 +194,7 @@ def hold_lock(path: Path) -> None:
         holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
         os.close(fd)
         raise ConfigError(f"run directory {path} is in use by process {holder} (a train or "
-                          "RESUME of this run); wait for it to end or stop it, then try again; "
+                          "resume of this run); wait for it to end or stop it, then try again; "
                           "pipeline eval works meanwhile") from None
     except OSError as err:  # a file system without locks (some network mounts)
         print(f"warning: {Path(path) / '.lock'} cannot be locked here ({err.strerror}); make "

@@ -239,7 +239,7 @@ def disk_full(path, doing: str = "") -> RunStopped:
     free = shutil.disk_usage(_existing(path)).free
     return RunStopped(f"no space left on the device of {path} ({_size(free)} free"
                       f"{', ' + doing if doing else ''}): the run stopped and {kept(path)}; "
-                      f"free space there, then resume with RESUME={path}")
+                      f"free space there, then resume with RUN={path}")
 
 
 def kept(run_path) -> str:

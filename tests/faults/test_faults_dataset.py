@@ -192,7 +192,7 @@ def test_resume_with_a_missing_state_file_is_a_config_error(tmp_path):
     run = RunDir(tmp_path, make_config("mindagger", {"image_size": "32x32", "capacity": "100"}))
     make_dataset(tmp_path, SIZE, capacity=100).extend(marked_run(0, 10))
     (tmp_path / "dataset" / "state.json").unlink()
-    with pytest.raises(ConfigError, match="RESUME: .*state.json is missing"):
+    with pytest.raises(ConfigError, match="resume: .*state.json is missing"):
         _open_dataset(run.config, run, KeepAll(), {"dataset_size": 10})
 
 

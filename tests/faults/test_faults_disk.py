@@ -83,14 +83,14 @@ def test_a_full_disk_stops_the_run_with_one_line_and_it_resumes_once_freed(small
     lines = [l for l in err.strip().splitlines() if not l.startswith("run directory:")]
     assert rc == 1 and len(lines) == 1, err[-3000:]
     assert lines[0].startswith(f"error: no space left on the device of {run}")
-    assert f"RESUME={run}" in lines[0] and "last.pt and previous.pt" in lines[0]
+    assert f"RUN={run}" in lines[0] and "last.pt and previous.pt" in lines[0]
     held = {name: torch.load(run / "checkpoints" / name, weights_only=True)  # both intact
             for name in ("last.pt", "previous.pt")}
     updates = held["last.pt"]["counters"]["learner_updates"]
     assert updates > held["previous.pt"]["counters"]["learner_updates"] > 0
 
     config = (run / "config.json").read_bytes()
-    one_line(capsys, main(["train", "--resume", str(run)]), 2, "MiB free", "is free there",
+    one_line(capsys, main(["train", f"RUN={run}"]), 2, "MiB free", "is free there",
              "replay.disk_check=warn")  # still full: refused before anything is written
     fill(small_disk)  # to the last byte again: the stopped run removed its temporary files
     with pytest.raises(OSError):  # a write that does not fit leaves the old file as it was
@@ -99,7 +99,7 @@ def test_a_full_disk_stops_the_run_with_one_line_and_it_resumes_once_freed(small
     assert not (run / "config.json.tmp").exists()
 
     filler.unlink()
-    assert main(["train", "--resume", str(run), f"learner_updates={updates + 3}"]) == 0
+    assert main(["train", f"RUN={run}", f"learner_updates={updates + 3}"]) == 0
     again = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
     assert again["counters"]["learner_updates"] == updates + 3
     release_lock(run)

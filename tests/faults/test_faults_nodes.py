@@ -61,7 +61,7 @@ def test_a_node_killed_by_sigbus_mid_write_is_named_and_the_dataset_resumes_whol
         nodes.shutdown()
     line = str(failure.value).splitlines()[0]
     assert failure.value.node == 0 and "SIGBUS" in line
-    assert f"{tmp_path / 'dataset'}" in line and "disk" in line and "RESUME=" in line
+    assert f"{tmp_path / 'dataset'}" in line and "disk" in line and "RUN=" in line
     os.truncate(pixels, size)  # space freed
     reopened = make_dataset(tmp_path, SIZE, capacity=5_000)  # RESUME=
     assert len(reopened) == kept and whole(reopened.sample(64))

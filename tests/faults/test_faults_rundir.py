@@ -35,17 +35,27 @@ class Crafted:
         return (open, (self.path, "w"))
 
 
+def test_run_names_the_directory_to_resume_and_the_old_resume_flag_still_works(tmp_path, capsys):
+    missing = tmp_path / "nothing-here"
+    one_line(capsys, main(["train", f"RUN={missing}"]), 2, f"RUN={missing}", "no run there",
+             "log.run_name")
+    rc = main(["train", "--resume", str(missing)])  # 0.1.0's spelling: the same, with a note
+    err = capsys.readouterr().err
+    assert rc == 2 and "note: argument --resume DIR is now RUN=DIR" in err and "no run there" in err
+    assert not missing.exists()  # nothing was created
+
+
 # -- damaged, foreign and crafted files ----------------------------------------------------------
 def test_damaged_foreign_and_crafted_files_end_with_one_line_naming_them(tmp_path, capsys):
     run = RunDir.create(tiny_config(tmp_path, "mindagger"))
-    resume = ["train", "--resume", str(run.path)]
+    resume = ["train", f"RUN={run.path}"]
     for name, text, said in (("empty", "", "not valid JSON"), ("list", "[1, 2]", "no known algo"),
                              ("half", '{"algo": "ppo", "se', "not valid JSON")):
         (tmp_path / name).mkdir()
         (tmp_path / name / "config.json").write_text(text)
-        one_line(capsys, main(["train", "--resume", str(tmp_path / name)]), 2, "config.json", said)
+        one_line(capsys, main(["train", f"RUN={tmp_path / name}"]), 2, "config.json", said)
 
-    rc = main(["train", "--algo", "dqn", "--resume", str(run.path)])
+    rc = main(["train", "--algo", "dqn", f"RUN={run.path}"])
     one_line(capsys, rc, 2, "config.json", "--algo mindagger, not --algo dqn", "drop --algo")
 
     whole = run.path / "whole.pt"
@@ -111,8 +121,8 @@ def test_a_damaged_store_state_on_resume_is_one_line(tmp_path, capsys, algo, sto
     assert len(json.loads(state.read_text())) > 1  # a real state, then cut short
     capsys.readouterr()
     state.write_text(state.read_text()[:20])
-    rc = main(["train", "--resume", str(tmp_path / "run"), "learner_updates=12"])
-    one_line(capsys, rc, 2, "RESUME", "state.json")
+    rc = main(["train", f"RUN={tmp_path / 'run'}", "learner_updates=12"])
+    one_line(capsys, rc, 2, "resume", "state.json")
 
 # -- one process per run directory -------------------------------------------------------------
 def test_one_process_trains_a_run_directory_and_eval_works_beside_it(tmp_path, capsys):
@@ -125,7 +135,7 @@ def test_one_process_trains_a_run_directory_and_eval_works_beside_it(tmp_path, c
         while not (busy / "policy.pt").exists():
             assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()[-2000:]
             time.sleep(0.2)
-        for argv in (["train", "--resume", str(busy)], args_of("mindagger", tmp_path, "busy")):
+        for argv in (["train", f"RUN={busy}"], args_of("mindagger", tmp_path, "busy")):
             one_line(capsys, main(argv), 2, str(busy), f"in use by process {proc.pid}")
         assert main(["eval", f"RUN={busy}", "episodes=1", "layouts=1", "--json"]) == 0
         assert '"success"' in capsys.readouterr().out and proc.poll() is None
@@ -190,12 +200,12 @@ def test_nonfinite_batches_stop_the_run_or_are_skipped_and_counted(tmp_path, cap
     replay.save()
     capsys.readouterr()
 
-    rc = main(["train", "--resume", str(run.path), "learner_updates=14"])
+    rc = main(["train", f"RUN={run.path}", "learner_updates=14"])
     one_line(capsys, rc, 1, "non-finite loss", "loss=nan", "before applying it",
              "previous.pt", "optim.nonfinite=skip")
     assert _finite(run.checkpoint_path) and _finite(run.previous_path)
 
-    assert main(["train", "--resume", str(run.path), "learner_updates=14",
+    assert main(["train", f"RUN={run.path}", "learner_updates=14",
                  "optim.nonfinite=skip"]) == 0
     metrics = read_metrics(run.metrics_csv)
     assert metrics["learner_updates"][-1] == 14 and metrics["nonfinite_skips"][-1] > 0

@@ -181,3 +181,16 @@ def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
     free = networks.build_network(*networks.network_spec(scratch))
     networks.init_network(scratch, free)  # no FENet needed, nothing frozen
     assert all(p.requires_grad for p in free.parameters())
+
+
+def test_fenet_cli_writes_into_the_run_folder_and_takes_its_old_spelling(tmp_path, capsys):
+    from pipeline.worlds.buzzwire.fenet import load_fenet, main
+
+    args = ["minutes=0.005", "images=16", "size=16"]
+    assert main([f"RUN={tmp_path / 'a'}", *args]) == 0
+    assert load_fenet(tmp_path / "a" / "fenet.pt").in_hw == (16, 16)
+    assert (tmp_path / "a" / "fenet.json").is_file()
+    assert main([f"OUT={tmp_path / 'b'}", *args]) == 0  # 0.1.0's spelling, with a note
+    assert "note: argument OUT=<folder> is now RUN=<folder>" in capsys.readouterr().err
+    assert (tmp_path / "b" / "fenet.pt").is_file()
+    assert main(["minutes=1"]) == 2 and "RUN=<folder>" in capsys.readouterr().err

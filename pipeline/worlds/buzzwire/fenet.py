@@ -11,7 +11,7 @@ loaded with ``weights_only=True``) plus ``fenet.json`` (the accuracy table).
 
 Command line (the table for a fresh FENet)::
 
-    python -m pipeline.worlds.buzzwire.fenet OUT=runs/fenet [minutes=4 images=20000 size=64]
+    python -m pipeline.worlds.buzzwire.fenet RUN=runs/fenet [minutes=4 images=20000 size=64]
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from envs.buzzwire.features import FEATURE_SIZES
+from pipeline.config.resolve import note_renamed
 
 FORMAT = "mindagger-fenet/1"
 #: Seed 002's Table 3.2: per-feature accuracy of its FENet, percent.
@@ -133,7 +134,7 @@ def load_fenet(path):
     except Exception as err:  # noqa: BLE001 - any failure means: not a FENet file
         raise ValueError(f"{path} is not a FENet file ({type(err).__name__}: {err}); give the "
                          "fenet.pt of a wire-dqn-ef run or train one with python -m "
-                         "pipeline.worlds.buzzwire.fenet OUT=<folder>") from None
+                         "pipeline.worlds.buzzwire.fenet RUN=<folder>") from None
     return net.eval()
 
 
@@ -150,16 +151,20 @@ def table(report: dict) -> str:
 
 def main(argv=None) -> int:
     args = dict(a.split("=", 1) for a in (sys.argv[1:] if argv is None else argv))
-    unknown = sorted(set(args) - {"OUT", "minutes", "images", "size", "seed"})
-    if "OUT" not in args or unknown:
-        print("usage: python -m pipeline.worlds.buzzwire.fenet OUT=<folder> [minutes=4 images=20000 size=64 "
-              f"seed=0]{'; unknown: ' + ', '.join(unknown) if unknown else ''}", file=sys.stderr)
+    if "OUT" in args:  # 0.1.0's spelling, until 0.3.0
+        note_renamed("OUT=<folder>", "RUN=<folder>", kind="argument")
+        args.setdefault("RUN", args.pop("OUT"))
+    unknown = sorted(set(args) - {"RUN", "minutes", "images", "size", "seed"})
+    if "RUN" not in args or unknown:
+        print("usage: python -m pipeline.worlds.buzzwire.fenet RUN=<folder> [minutes=4 "
+              f"images=20000 size=64 seed=0]{'; unknown: ' + ', '.join(unknown) if unknown else ''}",
+              file=sys.stderr)
         return 2
     size = int(args.get("size", 64))
     net, report = train_fenet((size, size), minutes=float(args.get("minutes", 4)),
                               images=int(args.get("images", 20_000)),
                               seed=int(args.get("seed", 0)))
-    save_fenet(net, report, Path(args["OUT"]) / "fenet.pt")
+    save_fenet(net, report, Path(args["RUN"]) / "fenet.pt")
     print(table(report))
     return 0
 
