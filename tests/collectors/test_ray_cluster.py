@@ -32,7 +32,7 @@ def two_raylets():
 
 @pytest.mark.serial
 def test_nodes_on_the_second_raylet_fill_the_dataset_on_the_first(tmp_path, two_raylets):
-    from test_ray_nodes import imitation_nodes, newest_version
+    from tests.helpers.tiny_ray import imitation_nodes, newest_version
 
     cluster, worker = two_raylets
     cfg, dataset, nodes = imitation_nodes(tmp_path, **{"ray.address": cluster.address})

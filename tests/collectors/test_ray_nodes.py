@@ -18,7 +18,7 @@ from pipeline.errors import ConfigError
 
 import ray  # the ray extra, which `make setup` installs: missing fails, not skips
 
-TINY = {"image_size": "16,32", "time_limit": "2", "nodes.backend": "ray"}
+from tests.helpers.tiny_ray import TINY, imitation_nodes, newest_version
 
 
 @pytest.fixture(scope="module")
@@ -29,13 +29,6 @@ def local_ray():
     yield
     if started:
         ray.shutdown()
-
-
-def newest_version(dataset, node: int | None = None) -> int:
-    rows = dataset[: len(dataset)]
-    versions = rows["policy_version"] if node is None else rows["policy_version"][
-        rows["node_id"] == node]
-    return int(versions.max()) if versions.numel() else -1
 
 
 @pytest.mark.serial
@@ -76,16 +69,6 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
     assert ray.is_initialized()  # the nodes joined the tests' Ray: they leave it running
     again = make_dataset(tmp_path, observed_size(cfg), capacity=20_000, expected_size=size)
     assert len(again) == size  # nothing written before the failure was lost
-
-
-def imitation_nodes(tmp_path, **options):
-    cfg = make_config("mindagger", {**TINY, "nodes": "2", **options})
-    kind, opts = parts.network_spec(cfg)
-    schedule, write_filter = parts.schedule_and_filter(cfg)
-    dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
-                           capacity=20_000, seed=0)
-    policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(parts.build_network(kind, opts))
-    return cfg, dataset, parts.agent_nodes(cfg, policy, dataset, seed=0)
 
 
 @pytest.mark.serial
