@@ -106,3 +106,37 @@ def test_the_readme_layout_names_every_module():
                and not re.search(rf"\b{p.stem}\b",
                                  folders.get(p.parent.relative_to(ROOT).as_posix() + "/", ""))]
     assert not missing, f"README's layout of the repository lacks {missing}"
+
+
+@pytest.mark.parametrize("name", sorted(TEXTS))
+def test_markdown_names_only_code_that_exists(name):
+    """Every `pipeline.x.y` (module or attribute) and every `path/to/file.py` (a glob) a page
+    names in backticks is there; measured results name the code of their day and are left out."""
+    import glob
+    import importlib
+    import warnings
+
+    if name.startswith("docs/results/") or name == "CHANGELOG.md":
+        return
+    text, missing = TEXTS[name], []
+    for dotted in set(re.findall(r"`((?:pipeline|envs|collectors|losses)(?:\.\w+)+)", text)):
+        parts = dotted.split(".")
+        for i in range(len(parts), 0, -1):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    obj = importlib.import_module(".".join(parts[:i]))
+            except ImportError:
+                continue
+            try:
+                for attr in parts[i:]:
+                    obj = getattr(obj, attr)
+            except AttributeError:
+                missing.append(dotted)
+            break
+        else:
+            missing.append(dotted)
+    for path in set(re.findall(r"`((?:pipeline|envs|collectors|losses|tests|benchmarks)/[\w/*.-]*\.py)", text)):
+        if not glob.glob(str(ROOT / path)):
+            missing.append(path)
+    assert not missing, f"{name} names code that does not exist: {sorted(missing)}"
