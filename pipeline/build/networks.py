@@ -1,8 +1,8 @@
 """The networks of the algorithms, as a table: :data:`NETWORKS` maps a kind (an algorithm
 row's ``network``) to its builder; :func:`network_spec` gives the (kind, options) of a config
 that :func:`build_network` rebuilds (what ``policy.pt`` stores); :func:`network_module` wraps a
-network as the TensorDict module the loss trains and the nodes act with; :func:`observed_size`
-is the view the network sees."""
+network as the TensorDict module the loss trains and the nodes act with. The view a network
+sees is the config's ``observed_size`` (:class:`pipeline.config.options.Config`)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from torch import nn
 
 from envs.actions import NUM_ACTIONS
 from pipeline.config.algorithms import algorithm
-from pipeline.config.validate import observed_size
 from pipeline.worlds import hooks
 
 
@@ -23,7 +22,7 @@ def reads_compass(cfg) -> bool:
 def network_spec(cfg) -> tuple[str, dict]:
     """(kind, options) that rebuild the learner's network with :func:`build_network`."""
     kind = algorithm(cfg.algo).network
-    in_hw = list(observed_size(cfg))
+    in_hw = list(cfg.observed_size)
     if kind == "seed000":
         return kind, {"in_hw": in_hw, "dropout": cfg.net.dropout, "compass": reads_compass(cfg),
                       "input_norm": cfg.net.input_norm}
@@ -49,7 +48,7 @@ def observation_spec(cfg) -> tuple[str, tuple, torch.dtype]:
         from envs.buzzwire.features import FEATURE_DIM
 
         return "features", (FEATURE_DIM,), torch.float32
-    return "pixels", (*observed_size(cfg), 3), torch.uint8
+    return "pixels", (*cfg.observed_size, 3), torch.uint8
 
 
 def _seed000(o):

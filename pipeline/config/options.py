@@ -345,6 +345,13 @@ class Config:
     def family(self) -> str:
         return algorithm(self.algo).family
 
+    @property
+    def observed_size(self) -> tuple[int, int]:
+        """(H, W) of the pixels the network sees: ``world.image_size`` after the crop (the
+        mazes' only)."""
+        h, w = self.world.image_size
+        return (h - h // 2 if self.world.crop_bottom and self.algo in MAZE else h), w
+
     def get(self, key: str):
         group, _, leaf = key.rpartition(".")
         return getattr(getattr(self, group) if group else self, leaf)

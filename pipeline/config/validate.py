@@ -263,21 +263,13 @@ def _check_family(config) -> None:
         if e.eps_end > e.eps_init:
             _fail("explore.eps_end", e.eps_end, f"must not exceed explore.eps_init={e.eps_init}")
     elif config.family == "rl":
-        h, w = observed_size(config)
+        h, w = config.observed_size
         if min(h, w) < 20 and algorithm(config.algo).network == "nav-a3c-d1d2":
             _fail("world.image_size", config.world.image_size, "NavA3C+D1D2 needs frames of "
                   "at least 20x20 after the crop, e.g. 24,32")
     elif config.replay.min_size > config.replay.capacity:
         _fail("replay.min_size", config.replay.min_size,
               f"must not exceed replay.capacity={config.replay.capacity}")
-
-
-def observed_size(config) -> tuple[int, int]:
-    """(H, W) of the pixels the network sees, after the crop (the mazes' only)."""
-    from pipeline.config.algorithms import MAZE
-
-    h, w = config.world.image_size
-    return (h - h // 2 if config.world.crop_bottom and config.algo in MAZE else h), w
 
 
 def _check_paths(log) -> None:

@@ -24,7 +24,6 @@ from collectors.store import DatasetStateError
 from losses import NLLLoss
 from pipeline.build import networks, parts
 from pipeline.build.augment import colour_jitter, mirror_half, random_shift
-from pipeline.config.validate import observed_size
 from pipeline.config.errors import ConfigError
 from pipeline.loops.harness import Harness
 from pipeline.runs.rundir import RunDir
@@ -109,7 +108,7 @@ def _open_dataset(cfg, run: RunDir, write_filter, loop_state: dict | None):
     """The run's dataset, reopened on resume; a missing or damaged state file is a
     :class:`~pipeline.config.errors.ConfigError` naming it (never an empty dataset)."""
     try:
-        return make_dataset(run.path, observed_size(cfg), write_filter=write_filter,
+        return make_dataset(run.path, cfg.observed_size, write_filter=write_filter,
                             capacity=cfg.replay.capacity, seed=cfg.seed,
                             **parts.dataset_columns(cfg),
                             expected_size=(loop_state or {}).get("dataset_size", 0))

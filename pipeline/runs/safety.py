@@ -71,14 +71,12 @@ def check_rendering() -> None:
 def bytes_per_row(config) -> int:
     """Disk bytes of one row of the run's store: a dataset state (imitation), a replay frame
     (DQN); 0 for PPO / A3C, which keep no store."""
-    from pipeline.config.validate import observed_size
-
     if config.family == "imitation":
         from collectors.dataset import example_record, row_bytes
 
         from pipeline.build.parts import dataset_columns
 
-        return row_bytes(example_record(observed_size(config), **dataset_columns(config)))
+        return row_bytes(example_record(config.observed_size, **dataset_columns(config)))
     from pipeline.config.algorithms import DQN
 
     if config.algo in DQN:

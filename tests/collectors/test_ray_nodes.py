@@ -12,7 +12,6 @@ import torch
 from collectors import AgentNodeError, make_dataset
 from collectors.dataset import dataset_runs, stored_bytes_per_state
 from pipeline.build import networks, parts
-from pipeline.config.validate import observed_size
 from pipeline.config.resolve import make_config
 from pipeline.config.errors import ConfigError
 
@@ -37,7 +36,7 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
     cfg = make_config("mindagger", {**TINY, "nodes": "1"})
     kind, options = networks.network_spec(cfg)
     schedule, write_filter = parts.schedule_and_filter(cfg)
-    dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
+    dataset = make_dataset(tmp_path, cfg.observed_size, write_filter=write_filter,
                            capacity=20_000, seed=0)
     policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(networks.build_network(kind, options))
     nodes = parts.agent_nodes(cfg, policy, dataset, seed=0)
@@ -67,7 +66,7 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
     finally:
         nodes.shutdown()
     assert ray.is_initialized()  # the nodes joined the tests' Ray: they leave it running
-    again = make_dataset(tmp_path, observed_size(cfg), capacity=20_000, expected_size=size)
+    again = make_dataset(tmp_path, cfg.observed_size, capacity=20_000, expected_size=size)
     assert len(again) == size  # nothing written before the failure was lost
 
 

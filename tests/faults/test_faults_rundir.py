@@ -20,7 +20,6 @@ from tests.helpers.tiny_runs import COMMON, FAMILY, args_of, one_line, tiny_conf
 from collectors.dataset import dataset_runs, make_dataset
 from pipeline.__main__ import main
 from pipeline.build import parts
-from pipeline.config.validate import observed_size
 from pipeline.runs.files import read_metrics
 from pipeline.runs.rundir import RunDir, release_lock
 
@@ -156,7 +155,7 @@ def kept_after_kill(run, before: dict) -> None:
     it had committed before the kill, and every committed row is a rendered frame (never an
     unwritten, all-zero row)."""
     cfg = run.config
-    dataset = make_dataset(run.path, observed_size(cfg), capacity=cfg.replay.capacity,
+    dataset = make_dataset(run.path, cfg.observed_size, capacity=cfg.replay.capacity,
                            **parts.dataset_columns(cfg))
     assert before["length"] > 0 and len(dataset) >= before["length"]
     assert dataset_runs(dataset).sum() >= sum(before["runs"]) > 0
@@ -191,7 +190,7 @@ def test_nonfinite_batches_stop_the_run_or_are_skipped_and_counted(tmp_path, cap
 
     assert main(args_of("dqn", tmp_path, "q", **{"eval.every_updates": "3"})) == 0
     run = RunDir.read(tmp_path / "q")
-    replay = FrameReplay(run.path / "replay", observed_size(run.config), run.config.replay.capacity)
+    replay = FrameReplay(run.path / "replay", run.config.observed_size, run.config.replay.capacity)
     rows = torch.tensor([5, 20])  # two bad rows in the stored data
     stored = replay.buffer.storage.get(rows)
     stored["reward"] = torch.full_like(stored["reward"], math.nan)

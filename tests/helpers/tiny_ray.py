@@ -3,7 +3,6 @@
 
 from collectors import make_dataset
 from pipeline.build import networks, parts
-from pipeline.config.validate import observed_size
 from pipeline.config.resolve import make_config
 
 TINY = {"image_size": "16,32", "time_limit": "2", "nodes.backend": "ray"}
@@ -20,7 +19,7 @@ def imitation_nodes(tmp_path, **options):
     cfg = make_config("mindagger", {**TINY, "nodes": "2", **options})
     kind, opts = networks.network_spec(cfg)
     schedule, write_filter = parts.schedule_and_filter(cfg)
-    dataset = make_dataset(tmp_path, observed_size(cfg), write_filter=write_filter,
+    dataset = make_dataset(tmp_path, cfg.observed_size, write_filter=write_filter,
                            capacity=20_000, seed=0)
     policy = parts.PolicyFactory(cfg, "nodes", schedule).wrap(networks.build_network(kind, opts))
     return cfg, dataset, parts.agent_nodes(cfg, policy, dataset, seed=0)
