@@ -32,7 +32,7 @@ from losses.networks.reactive import Seed000Net
 
 FRAME = (60, 160)
 RUN_STEPS = 25  # short runs: rates count finished runs, so this is their granularity
-ENV = functools.partial(envs.make_env, family="course", image_size=(120, 160),
+ENV = functools.partial(envs.make_env, world="course", image_size=(120, 160),
                         crop_bottom=True, depth=False, time_limit=5.0)
 
 

@@ -40,7 +40,7 @@ def gym_rate(steps: int, **options) -> float:
 
 
 def torchrl_rate(steps: int) -> float:
-    env = envs.make_env(family="buzzwire", suite="wire-sine-50", seed=0)
+    env = envs.make_env(world="buzzwire", suite="wire-sine-50", seed=0)
     env.rollout(5)
     start = CLOCK()
     env.rollout(steps, break_when_any_done=False)
@@ -65,7 +65,7 @@ def replay_ratio(steps: int, expert: bool) -> tuple[float, float]:
     from tensordict import TensorDict
     from torchrl.envs.utils import step_mdp
 
-    env = envs.make_env(family="buzzwire", suite="wire-sine-50", seed=0, reward="end_to_end")
+    env = envs.make_env(world="buzzwire", suite="wire-sine-50", seed=0, reward="end_to_end")
     rng = np.random.default_rng(0)
     td, rows, episodes = env.reset(), [], 0
     for _ in range(steps):

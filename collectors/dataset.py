@@ -168,7 +168,7 @@ def make_dataset(root: str | Path, image_size: tuple[int, int], *,
         capacity: maximum number of states; the memmap files are sized for it up front
             (sparse on disk until written). When full, the oldest states are overwritten.
         depth: also store depth maps.
-        target: also store each state's target view and scene id (``family='target'``).
+        target: also store each state's target view and scene id (``world='target'``).
         compass: also store each state's ``"compass"`` (:class:`losses.transforms.Compass`).
         batch_size: default ``sample()`` batch size (``None``: pass it to ``sample(n)``).
         seed: seed of the sampling generator (``None``: the global torch RNG).

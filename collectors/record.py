@@ -24,7 +24,7 @@ OPTIONAL_COLUMNS = {
     "compass": {"compass": (torch.float32, lambda h, w: (2,))},
 }
 #: Where rows get each flag's columns (named when the rows lack them).
-_SOURCES = {"depth": "depth=True", "target": "family='target'",
+_SOURCES = {"depth": "depth=True", "target": "world='target'",
             "compass": "the Compass transform (losses.Compass)"}
 
 

@@ -5,8 +5,8 @@ Importing this package does two things only: it chooses the off-screen GL backen
 ids ``mindagger/Course-v0``, ``mindagger/LabMaze-v0`` and ``mindagger/BuzzWire-v0`` (seed 002's
 buzz wire, :mod:`envs.buzzwire`; ``gymnasium.make`` also accepts ``"envs:mindagger/Course-v0"``,
 which imports this package first) and ``mindagger/TargetNav-v0`` (seed 001's target-driven
-scenes, :mod:`envs.targets`). ``make_env(family="buzzwire", ...)`` builds the buzz wire's
-TorchRL env, ``make_env(family="target", ...)`` the targets'.
+scenes, :mod:`envs.targets`). ``make_env(world="buzzwire", ...)`` builds the buzz wire's
+TorchRL env, ``make_env(world="target", ...)`` the targets'.
 """
 
 from envs import gl as _gl

@@ -6,7 +6,9 @@ layout and texture choice, spawn, rewards, termination, observations and expert 
 
 from __future__ import annotations
 
+import functools
 import math
+import warnings
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -19,8 +21,10 @@ from envs.suites import load_suite
 from envs.textures import MODES as TEXTURE_MODES
 from envs.world import CELL, Capacity, Motion
 
-FAMILIES = {"course": "course-train", "labmaze": "labmaze-static", "target": "target-train"}
-#: Episode length (simulated seconds) per family when ``time_limit`` is None: seed 000's 30 s,
+#: The navigation worlds and the suite each takes by default (``make_env`` builds
+#: ``world="buzzwire"`` too, :mod:`envs.buzzwire`).
+WORLDS = {"course": "course-train", "labmaze": "labmaze-static", "target": "target-train"}
+#: Episode length (simulated seconds) per world when ``time_limit`` is None: seed 000's 30 s,
 #: seed 001's 500 steps for the targets.
 TIME_LIMITS = {"course": 30.0, "labmaze": 30.0, "target": 50.0}
 LOOKAHEADS = {"course": 3, "labmaze": 3, "target": 1}
@@ -30,12 +34,12 @@ LOOKAHEADS = {"course": 3, "labmaze": 3, "target": 1}
 class NavConfig:
     """Options of a navigation world (all keyword arguments of the env constructors)."""
 
-    family: str = "course"
+    world: str = "course"
     """'course' (seed 000's rooms in a row), 'labmaze' (DMLab-like rooms and corridors) or
     'target' (seed 001: labmaze scenes with target objects, :mod:`envs.targets`)."""
     suite: str | None = None
     """Suite name ('course-train', 'course-test', 'labmaze-static') or a suite file path;
-    None takes the family's default ('course-train' / 'labmaze-static')."""
+    None takes the world's default ('course-train' / 'labmaze-static')."""
     layouts: tuple = ()
     """Explicit layouts (``Layout`` objects or layout text); when given, ``suite`` is ignored."""
     layout: int | None = None
@@ -57,13 +61,13 @@ class NavConfig:
     the latter. The TorchRL env observes both; the Gymnasium env returns them in ``info``."""
     expert_lookahead: int | None = None
     """How many cells ahead along its path the expert may aim when the straight line there is
-    clear of walls and hazards (1 = cell centre by cell centre); None: the family's
+    clear of walls and hazards (1 = cell centre by cell centre); None: the world's
     (:data:`LOOKAHEADS`: 3 in the mazes; 1 for 'target', whose expert must never touch a wall —
     with 3 it grazed a corner in 13 of 128 episodes, with 1 in none)."""
     speed_action: bool = False
     """Accept a speed in [0, 1] with each action (seed 000 drives at the softmax probability)."""
     time_limit: float | None = None
-    """Episode length in simulated seconds, then the episode is truncated; None: the family's
+    """Episode length in simulated seconds, then the episode is truncated; None: the world's
     (:data:`TIME_LIMITS`: seed 000's 30 s, 50 s = seed 001's 500 steps for 'target')."""
     random_spawn: bool | None = None
     """Spawn on a random safe cell with a random heading; None: False for courses (the spawn
@@ -84,7 +88,7 @@ class NavConfig:
     """End the episode (terminated, no success) when the agent touches a wall: seed 001's
     collision-avoiding training; False is collision-indifferent."""
     target_radius: float = 0.8
-    """'target' family: success when the agent comes this close to the object (metres; the
+    """'target' world: success when the agent comes this close to the object (metres; the
     approach cell's centre is 0.45 m from it)."""
     fovy: float = 70.0
     """Vertical field of view of the egocentric camera, degrees."""
@@ -92,8 +96,8 @@ class NavConfig:
     """Agent dynamics and control rate (see ``envs.world.Motion``)."""
 
     def __post_init__(self):
-        if self.family not in FAMILIES:
-            raise ValueError(f"family={self.family!r} is unknown; use one of {sorted(FAMILIES)}")
+        if self.world not in WORLDS:
+            raise ValueError(f"world={self.world!r} is unknown; use one of {sorted(WORLDS)}")
         for name, allowed in (("textures", TEXTURE_MODES), ("expert", ("demo", "geodesic"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name}={getattr(self, name)!r} is unknown; use one of {allowed}")
@@ -101,9 +105,9 @@ class NavConfig:
         if h < 8 or w < 8:
             raise ValueError(f"image_size={self.image_size} is too small; use at least (8, 8)")
         if self.time_limit is None:
-            self.time_limit = TIME_LIMITS[self.family]
+            self.time_limit = TIME_LIMITS[self.world]
         if self.expert_lookahead is None:
-            self.expert_lookahead = LOOKAHEADS[self.family]
+            self.expert_lookahead = LOOKAHEADS[self.world]
         if int(self.expert_lookahead) < 1:
             raise ValueError(f"expert_lookahead={self.expert_lookahead} must be at least 1 (cells)")
         if self.time_limit <= 0:
@@ -111,14 +115,14 @@ class NavConfig:
         if not 0.0 <= float(self.spawn_anywhere) <= 1.0:
             raise ValueError(f"spawn_anywhere={self.spawn_anywhere} is a share of the resets; "
                              "give a number from 0 to 1")
-        if self.family == "target" and self.spawn_anywhere:
-            raise ValueError(f"spawn_anywhere={self.spawn_anywhere}: the target family starts "
+        if self.world == "target" and self.spawn_anywhere:
+            raise ValueError(f"spawn_anywhere={self.spawn_anywhere}: the target world starts "
                              "every episode on a random cell already (seed 001); leave it at 0")
         if self.random_spawn is None:
-            self.random_spawn = self.family == "labmaze"
+            self.random_spawn = self.world == "labmaze"
         if self.random_spawn and self.spawn_anywhere:
             raise ValueError(f"spawn_anywhere={self.spawn_anywhere} has no effect with "
-                             f"random_spawn on (family={self.family!r}): every reset is on a "
+                             f"random_spawn on (world={self.world!r}): every reset is on a "
                              "random cell already; leave spawn_anywhere at 0 or set "
                              "random_spawn=False")
 
@@ -126,7 +130,9 @@ class NavConfig:
     def from_kwargs(cls, **kwargs) -> "NavConfig":
         """The config of ``kwargs``; an unknown option raises ``TypeError`` in Python's own
         words ("got an unexpected keyword argument 'frameskip'"), which clients such as
-        TorchRL's ``GymEnv`` recognise to drop an option they offered, plus the known ones."""
+        TorchRL's ``GymEnv`` recognise to drop an option they offered, plus the known ones.
+        ``family`` is not unknown: it is the old name of ``world`` (:func:`renamed_world`)."""
+        kwargs = renamed_world(kwargs)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:
@@ -135,19 +141,62 @@ class NavConfig:
                             f"known options: {sorted(known)}")
         return cls(**kwargs)
 
+    @property
+    def family(self) -> str:
+        """The old name of :attr:`world` (a DeprecationWarning; it goes in 0.3.0)."""
+        warnings.warn("NavConfig.family is now NavConfig.world; the old name goes in 0.3.0",
+                      DeprecationWarning, stacklevel=2)
+        return self.world
+
     def load_layouts(self) -> list[Layout]:
-        if self.family == "target":
+        if self.world == "target":
             from envs.targets import load_target_suite, pair_layouts
 
             if self.layouts:
-                raise ValueError("family='target' takes a target suite (suite='target-train', "
+                raise ValueError("world='target' takes a target suite (suite='target-train', "
                                  "'target-heldout-targets', 'target-heldout-scenes' or a file), "
                                  "not layouts")
-            return pair_layouts(load_target_suite(self.suite or FAMILIES["target"]))
+            return pair_layouts(load_target_suite(self.suite or WORLDS["target"]))
         if self.layouts:
             return [lay if isinstance(lay, Layout) else parse_layout(lay, name=f"layout-{i}")
                     for i, lay in enumerate(self.layouts)]
-        return load_suite(self.suite or FAMILIES[self.family])
+        return load_suite(self.suite or WORLDS[self.world])
+
+
+def renamed_world(options: dict, stacklevel: int = 3) -> dict:
+    """``options`` with ``family=``, the old name of ``world=``, as ``world=`` (a
+    DeprecationWarning naming ``world=``; the old keyword goes in 0.3.0). Where both are given
+    ``family`` wins: ``gymnasium.make("mindagger/Course-v0", family="labmaze")`` merges the
+    id's ``world="course"`` with the caller's old keyword, and the caller's is meant."""
+    if "family" not in options:
+        return options
+    options = dict(options)
+    options["world"] = options.pop("family")
+    warnings.warn(f"family={options['world']!r} is now world={options['world']!r} (the world "
+                  "an env builds); the old keyword goes in 0.3.0", DeprecationWarning,
+                  stacklevel=stacklevel)
+    return options
+
+
+def _takes_family(init):
+    """``NavConfig(family=...)``: the old keyword of ``world=`` (:func:`renamed_world`)."""
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **renamed_world(kwargs))
+    return __init__
+
+
+NavConfig.__init__ = _takes_family(NavConfig.__init__)
+
+
+def __getattr__(name):
+    """``FAMILIES`` is :data:`WORLDS` now; the old name still resolves, with a
+    DeprecationWarning, until 0.3.0."""
+    if name != "FAMILIES":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn("envs.core.FAMILIES is now envs.core.WORLDS; the old name goes in 0.3.0",
+                  DeprecationWarning, stacklevel=2)
+    return WORLDS
 
 
 class NavTask:
@@ -161,7 +210,7 @@ class NavTask:
                              f"{len(self.layouts)} layouts (0..{len(self.layouts) - 1})")
         self._fields: dict[int, Fields] = {}  # per layout, computed on first use
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
-                         config.motion, config.fovy, targets=config.family == "target")
+                         config.motion, config.fovy, targets=config.world == "target")
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
         self.rng = np.random.default_rng(seed)
         self.layout_id = -1

@@ -53,7 +53,7 @@ class NavEnv(gymnasium.Env):
         self.render_mode, self.privileged_obs = render_mode, bool(privileged_obs)
         self.config = NavConfig.from_kwargs(**options)
         self.task = make_task(self.config)
-        self.privileged = TARGET_PRIVILEGED if self.config.family == "target" else PRIVILEGED
+        self.privileged = TARGET_PRIVILEGED if self.config.world == "target" else PRIVILEGED
         self.observation_space = self._observation_space()
         moves = spaces.Discrete(NUM_ACTIONS)
         self.action_space = (spaces.Dict({"action": moves, "speed": spaces.Box(0.0, 1.0, (1,),
@@ -67,7 +67,7 @@ class NavEnv(gymnasium.Env):
         obs = {"pixels": spaces.Box(0, 255, shapes["pixels"], np.uint8)}
         if "depth" in shapes:
             obs["depth"] = box(0.0, inf, shapes["depth"])
-        if "target" in shapes:  # family 'target': the goal image and the scene (seed 001)
+        if "target" in shapes:  # world 'target': the goal image and the scene (seed 001)
             obs["target"] = spaces.Box(0, 255, shapes["target"], np.uint8)
             obs["scene_id"] = spaces.Discrete(len(self.task.scenes))
         obs["velocity"] = box(-inf, inf, (3,))

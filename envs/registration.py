@@ -14,13 +14,13 @@ def register_envs() -> None:
     registry = gymnasium.envs.registration.registry
     if "mindagger/Course-v0" not in registry:
         gymnasium.register("mindagger/Course-v0", entry_point="envs.gym_env:NavEnv",
-                           kwargs={"family": "course"})
+                           kwargs={"world": "course"})
     if "mindagger/LabMaze-v0" not in registry:
         gymnasium.register("mindagger/LabMaze-v0", entry_point="envs.gym_env:NavEnv",
-                           kwargs={"family": "labmaze"})
+                           kwargs={"world": "labmaze"})
     if "mindagger/BuzzWire-v0" not in registry:
         gymnasium.register("mindagger/BuzzWire-v0",
                            entry_point="envs.buzzwire.interfaces:BuzzWireEnv")
     if "mindagger/TargetNav-v0" not in registry:
         gymnasium.register("mindagger/TargetNav-v0", entry_point="envs.gym_env:NavEnv",
-                           kwargs={"family": "target"})
+                           kwargs={"world": "target"})

@@ -16,9 +16,9 @@ from envs.world import CELL
 
 
 def make_task(config, seed: int | None = None) -> NavTask:
-    """The task of a :class:`envs.core.NavConfig`: :class:`TargetTask` for ``family='target'``,
+    """The task of a :class:`envs.core.NavConfig`: :class:`TargetTask` for ``world='target'``,
     else :class:`envs.core.NavTask`."""
-    return (TargetTask if config.family == "target" else NavTask)(config, seed=seed)
+    return (TargetTask if config.world == "target" else NavTask)(config, seed=seed)
 
 
 class TargetTask(NavTask):

@@ -4,7 +4,7 @@ Keys (root): ``pixels`` uint8 (H, W, 3); ``depth`` float32 (H, W) metres (``dept
 ``position`` float32 (2,); ``heading`` float32 (1,); ``velocity`` float32 (3,) body frame
 (forward, lateral, yaw rate); ``geodesic_distance`` float32 (1,); ``expert_action`` int64 ()
 (pi_t's label); ``geodesic_action`` int64 (); ``layout_id`` int64 (); ``success``, ``death``,
-``collision`` bool (1,); ``family="target"`` (seed 001, :mod:`envs.targets`) adds ``target``
+``collision`` bool (1,); ``world="target"`` (seed 001, :mod:`envs.targets`) adds ``target``
 uint8 (H, W, 3), ``scene_id`` and ``target_kind`` int64 (). Action: ``action`` int64 () in {0 forward, 1 reverse, 2 turn left,
 3 turn right}; with ``speed_action=True`` also ``speed`` float32 (1,) in [0, 1].
 ``reward`` float32 (1,); ``done``/``terminated``/``truncated`` bool (1,).
@@ -28,7 +28,7 @@ from torchrl.envs import EnvBase
 from envs.task_env import TaskEnv
 
 from envs.actions import NUM_ACTIONS
-from envs.core import NavConfig
+from envs.core import NavConfig, renamed_world
 from envs.target_task import make_task
 from envs.world import TARGET_KINDS
 
@@ -67,7 +67,7 @@ class NavTorchEnv(TaskEnv):
             **{name: flag() for name in _FLAGS})
         if "depth" in shapes:
             obs["depth"] = Unbounded(shapes["depth"], dtype=torch.float32)
-        if "target" in shapes:  # family 'target' (seed 001)
+        if "target" in shapes:  # world 'target' (seed 001)
             obs["target"] = Bounded(0, 255, shapes["target"], dtype=torch.uint8)
             obs["scene_id"] = Categorical(len(self.task.scenes), shape=(), dtype=torch.int64)
             obs["target_kind"] = Categorical(len(TARGET_KINDS), shape=(), dtype=torch.int64)
@@ -109,12 +109,14 @@ class NavTorchEnv(TaskEnv):
 
 def make_env(seed: int | None = None, device="cpu", **options) -> EnvBase:
     """Build a TorchRL env; ``options`` are :class:`envs.core.NavConfig` fields, e.g.
-    ``make_env(family="course", suite="course-train", image_size=(60, 80), textures="random")``.
-    ``family="buzzwire"`` builds seed 002's buzz wire instead (options: the fields of
+    ``make_env(world="course", suite="course-train", image_size=(60, 80), textures="random")``.
+    ``world="buzzwire"`` builds seed 002's buzz wire instead (options: the fields of
     :class:`envs.buzzwire.task.BuzzConfig`, e.g. ``suite="wire-sine-50"``).
+    ``family=`` is the old name of ``world=`` (a DeprecationWarning; it goes in 0.3.0).
     """
-    if options.get("family") == "buzzwire":
+    options = renamed_world(options)
+    if options.get("world") == "buzzwire":
         from envs.buzzwire.interfaces import BuzzWireTorchEnv
-        options.pop("family")
+        options.pop("world")
         return BuzzWireTorchEnv(seed=seed, device=device, **options)
     return NavTorchEnv(seed=seed, device=device, **options)

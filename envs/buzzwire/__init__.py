@@ -5,7 +5,7 @@
 * :mod:`envs.buzzwire.features` -- the 27 actions, the one-hot features, the scripted expert.
 * :mod:`envs.buzzwire.task` -- options, episodes, rewards.
 * :mod:`envs.buzzwire.interfaces` -- ``mindagger/BuzzWire-v0`` and the TorchRL env
-  (``envs.make_env(family="buzzwire", ...)``).
+  (``envs.make_env(world="buzzwire", ...)``).
 """
 
 from envs import gl as _gl

@@ -32,13 +32,13 @@ def env_options(cfg, evaluation: bool = False) -> dict:
 
     The target scenes (seed 001) train with ``world.collisions`` and ``world.time_limit``; their
     evaluation always ends an episode at a wall contact (a failure) and after 500 steps (the
-    family's 50 s; ``world.time_limit`` where it is shorter), seed 001's test protocol.
+    world's 50 s; ``world.time_limit`` where it is shorter), seed 001's test protocol.
     """
     w = cfg.world
     options = {"image_size": tuple(w.image_size), "crop_bottom": w.crop_bottom,
                "time_limit": w.time_limit, "depth": uses_depth(cfg)}
     if stores_target(cfg):  # the shortest-path expert labels (and scores the RL baselines)
-        options.update(family="target", collision_ends_episode=evaluation or w.collisions == "end",
+        options.update(world="target", collision_ends_episode=evaluation or w.collisions == "end",
                        expert="geodesic")
         if evaluation:
             options["time_limit"] = min(w.time_limit, TIME_LIMITS["target"])

@@ -158,7 +158,7 @@ def test_expert_completes_every_evaluation_wire(suite):
 
 
 def test_training_draws_a_new_wire_each_episode_and_the_expert_labels_it():
-    env = envs.make_env(family="buzzwire", seed=3, pixels=False, reward="end_to_end")
+    env = envs.make_env(world="buzzwire", seed=3, pixels=False, reward="end_to_end")
     first, second = env.reset(), env.reset()
     assert int(first["wire_id"]) != int(second["wire_id"])
     rollout = env.rollout(400, policy=lambda td: td.set("action", td["expert_action"]),
@@ -171,13 +171,13 @@ def test_gymnasium_and_torchrl_checkers_pass():
     check_env(env.unwrapped, skip_render_check=False)
     obs, info = env.reset(seed=0)
     assert set(obs) == {"pixels", "features"} and "expert_action" in info
-    tenv = envs.make_env(family="buzzwire", seed=0, image_size=(24, 24), noop=False)
+    tenv = envs.make_env(world="buzzwire", seed=0, image_size=(24, 24), noop=False)
     check_env_specs(tenv)
     assert tenv.full_action_spec["action"].n == 26
     with pytest.raises(TypeError, match="imagesize"):
-        envs.make_env(family="buzzwire", imagesize=(3, 3))
+        envs.make_env(world="buzzwire", imagesize=(3, 3))
     with pytest.raises(ValueError, match="reward='dense' is unknown"):
-        envs.make_env(family="buzzwire", reward="dense")
+        envs.make_env(world="buzzwire", reward="dense")
     with pytest.raises(ValueError, match="features_obs=True"):
         gymnasium.make("mindagger/BuzzWire-v0", pixels=False)
 

@@ -33,9 +33,9 @@ def test_gymnasium_speed_action_space():
     env.step({"action": 0, "speed": np.array([0.5], np.float32)})
 
 
-@pytest.mark.parametrize("family", ["course", "labmaze", "target"])
-def test_torchrl_check_env_specs(family):
-    env = envs.make_env(family=family, seed=0, **SMALL)
+@pytest.mark.parametrize("world", ["course", "labmaze", "target"])
+def test_torchrl_check_env_specs(world):
+    env = envs.make_env(world=world, seed=0, **SMALL)
     check_env_specs(env)
     rollout = env.rollout(5)
     assert rollout["pixels"].dtype == torch.uint8 and rollout["pixels"].shape == (5, 24, 32, 3)
@@ -56,6 +56,37 @@ def test_unknown_option_is_named():
         envs.make_env(textures="shiny")
     with pytest.raises(ValueError, match="layout=99 is out of range"):
         envs.make_env(layout=99)
+
+
+def test_family_is_the_old_keyword_of_world():
+    """``family=`` (``make_env``, ``NavConfig``, ``NavConfig.from_kwargs``, ``gymnasium.make``)
+    is ``world=`` until 0.3.0, with a DeprecationWarning naming ``world=`` at the caller's
+    line; ``NavConfig.family`` and ``envs.core.FAMILIES`` read the new names, warning too."""
+    from envs import core
+    from envs.core import WORLDS, NavConfig
+
+    with pytest.warns(DeprecationWarning, match="family='labmaze' is now world='labmaze'") as seen:
+        assert NavConfig(family="labmaze").world == "labmaze"
+    assert seen[0].filename == __file__
+    with pytest.warns(DeprecationWarning, match="world='target'") as seen:
+        assert NavConfig.from_kwargs(family="target").world == "target"
+    assert seen[0].filename == __file__
+    with pytest.warns(DeprecationWarning, match="NavConfig.family is now NavConfig.world"):
+        assert NavConfig(world="labmaze").family == "labmaze"
+    with pytest.warns(DeprecationWarning, match="envs.core.FAMILIES is now envs.core.WORLDS"):
+        assert core.FAMILIES is WORLDS
+    with pytest.warns(DeprecationWarning, match="world='labmaze'") as seen:
+        env = envs.make_env(family="labmaze", seed=0, **SMALL)
+    assert seen[0].filename == __file__ and env.config.world == "labmaze"
+    with pytest.warns(DeprecationWarning, match="world='buzzwire'"):
+        wire = envs.make_env(family="buzzwire", seed=0, pixels=False)
+    assert type(wire).__name__ == "BuzzWireTorchEnv"
+    with pytest.warns(DeprecationWarning, match="world='labmaze'"):  # the caller's wins over
+        gym = gymnasium.make("mindagger/Course-v0", family="labmaze", **SMALL)  # the id's
+    assert gym.unwrapped.config.world == "labmaze"
+    with pytest.warns(DeprecationWarning), pytest.raises(
+            TypeError, match="got an unexpected keyword argument 'frameskip'"):
+        NavConfig.from_kwargs(family="course", frameskip=4)  # family is not unknown
 
 
 FINGERPRINT = """

@@ -13,7 +13,7 @@ SMALL = {"image_size": (24, 32), "depth": False}
 
 
 def task_for(suite="target-train", seed=0, **options):
-    return make_task(NavConfig(family="target", suite=suite, **{**SMALL, **options}), seed=seed)
+    return make_task(NavConfig(world="target", suite=suite, **{**SMALL, **options}), seed=seed)
 
 
 def test_suites_hold_distinct_objects_and_keep_held_out_targets_and_scenes_apart():
@@ -117,8 +117,8 @@ def test_arriving_while_touching_a_wall_fails_only_when_contacts_end_the_episode
 
 
 def test_spawn_anywhere_is_refused_where_every_start_is_random_already():
-    with pytest.raises(ValueError, match="target family starts every episode on a random cell"):
-        NavConfig(family="target", suite="target-train", spawn_anywhere=0.5)
+    with pytest.raises(ValueError, match="target world starts every episode on a random cell"):
+        NavConfig(world="target", suite="target-train", spawn_anywhere=0.5)
 
 
 def test_success_is_within_target_radius_of_the_object():

@@ -172,8 +172,8 @@ def test_spawn_anywhere_starts_a_share_of_resets_off_the_demonstration():
     assert len({c for a, c, h in starts if a}) > 3 and len({h for a, c, h in starts if a}) > 3
     with pytest.raises(ValueError, match="spawn_anywhere=1.5"):
         NavConfig(layouts=(layout,), spawn_anywhere=1.5)
-    for spawns_randomly in ({"random_spawn": True}, {"family": "labmaze"}):
+    for spawns_randomly in ({"random_spawn": True}, {"world": "labmaze"}):
         with pytest.raises(ValueError, match="no effect with random_spawn on"):
             NavConfig(layouts=(layout,), spawn_anywhere=0.5, **spawns_randomly)
-    assert NavConfig(layouts=(layout,), family="labmaze", random_spawn=False,
+    assert NavConfig(layouts=(layout,), world="labmaze", random_spawn=False,
                      spawn_anywhere=0.5).spawn_anywhere == 0.5

@@ -24,7 +24,7 @@ def test_target_presets_train_on_seed_001s_protocol_and_evaluate_on_it():
     cfg = target_config()
     validate(cfg)
     train = parts.env_options(cfg)
-    assert train["family"] == "target" and train["expert"] == "geodesic"
+    assert train["world"] == "target" and train["expert"] == "geodesic"
     assert train["collision_ends_episode"] and train["time_limit"] == 100.0  # 1,000 steps
     assert not train["crop_bottom"]  # the objects hang at eye height
     evaluation = parts.env_options(cfg, evaluation=True)

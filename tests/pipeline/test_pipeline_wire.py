@@ -91,12 +91,12 @@ def test_fenet_heads_are_one_hot_and_it_learns_labelled_views():
 
 
 def test_wire_observation_estimates_blurs_and_repeats_its_noise_under_a_seed():
-    env = envs.make_env(family="buzzwire", suite="wire-sine-50", image_size=(32, 32), seed=0)
+    env = envs.make_env(world="buzzwire", suite="wire-sine-50", image_size=(32, 32), seed=0)
     net = FENet((32, 32))
     estimated = env.append_transform(WireObservation(net, noise=False))
     td = estimated.reset()
     np.testing.assert_array_equal(td["features"], net.predict(td["pixels"]))
-    noisy = envs.make_env(family="buzzwire", suite="wire-sine-50", image_size=(32, 32), seed=0,
+    noisy = envs.make_env(world="buzzwire", suite="wire-sine-50", image_size=(32, 32), seed=0,
                           wire=0).append_transform(WireObservation(noise=True, gaussian_blur=41))
     runs = []
     for _ in range(2):
@@ -104,10 +104,10 @@ def test_wire_observation_estimates_blurs_and_repeats_its_noise_under_a_seed():
         runs.append(noisy.rollout(30, break_when_any_done=False, auto_reset=True))
     assert torch.equal(runs[0]["features"], runs[1]["features"])
     assert (runs[0]["features"].sum(-1) == 4).all()
-    clean = envs.make_env(family="buzzwire", suite="wire-sine-50", image_size=(32, 32),
+    clean = envs.make_env(world="buzzwire", suite="wire-sine-50", image_size=(32, 32),
                           seed=0, wire=0).reset()
     assert not torch.equal(runs[0]["pixels"][0], clean["pixels"])  # blurred
-    blind = envs.make_env(family="buzzwire", suite="wire-sine-50", pixels=False, seed=0)
+    blind = envs.make_env(world="buzzwire", suite="wire-sine-50", pixels=False, seed=0)
     with pytest.raises(ValueError, match="pixels=True"):
         blind.append_transform(WireObservation(net)).reset()
 
@@ -174,7 +174,7 @@ def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
             assert torch.equal(pixel_net.fenet.state_dict()[name], value), name
     assert not any(p.requires_grad for p in pixel_net.fenet.parameters())
     assert all(p.requires_grad for p in pixel_net.head.parameters())
-    td = envs.make_env(family="buzzwire", suite="wire-sine-50", image_size=(32, 32),
+    td = envs.make_env(world="buzzwire", suite="wire-sine-50", image_size=(32, 32),
                        noop=False, seed=0).reset()
     assert network(td)["action_value"].shape == (26,)
     scratch = make_config("wire-dqn-pixels", {"image_size": "32,32", "wire.fenet_trunk": "false"})

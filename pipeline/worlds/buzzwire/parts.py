@@ -33,7 +33,7 @@ def wire_options(cfg, evaluation: bool) -> dict:
     w, n = cfg.wire, cfg.noise
     sees_pixels = w.features != "truth" or n.gaussian_blur or n.motion_blur
     video = evaluation and cfg.eval.video  # the evaluation's MP4 shows the camera
-    return {"family": "buzzwire", "image_size": tuple(cfg.world.image_size),
+    return {"world": "buzzwire", "image_size": tuple(cfg.world.image_size),
             "pixels": bool(sees_pixels or video), "noop": w.noop, "reward": w.reward,
             "max_steps": w.max_steps}
 
@@ -48,7 +48,7 @@ def wire_transforms(cfg) -> WireTransforms | None:
 
 
 class WireFactory:
-    """Picklable env factory of the buzz wire: ``envs.make_env(family="buzzwire", ...)``."""
+    """Picklable env factory of the buzz wire: ``envs.make_env(world="buzzwire", ...)``."""
 
     def __init__(self, suite: str, options: dict, transforms=None):
         self.suite, self.options, self.transforms = suite, dict(options), transforms
