@@ -37,7 +37,7 @@ def network_spec(cfg) -> tuple[str, dict]:
     if kind == "uniform":
         return kind, {}
     if algorithm(cfg.algo).world == "buzzwire":
-        actions = 27 if cfg.wire.noop else 26
+        actions = 27 if cfg.buzzwire.noop else 26
         return kind, ({"num_actions": actions} if kind == "wire-q-features"
                       else {"in_hw": in_hw, "num_actions": actions})
     return kind, {"in_hw": in_hw}

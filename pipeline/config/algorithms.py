@@ -94,7 +94,7 @@ _MAZE_DQN = {**_RL_WORLD, "world.reward": "progress", "eval.epsilon": 0.05,
 #: minutes on 2 CPUs collect).
 _WIRE = {"world.train_suite": "wire-train", "world.test_suite": "wire-sine-50",
          "world.image_size": (64, 64), "nodes.count": 1, "loss.gamma": 0.4,
-         "wire.reward": "shaped", "optim.batch_size": 256, "optim.lr": 1e-3,
+         "buzzwire.reward": "shaped", "optim.batch_size": 256, "optim.lr": 1e-3,
          "optim.lr_final": 0.1, "optim.max_grad_norm": 10.0, "replay.capacity": 1_000_000,
          "replay.min_size": 2_000, "target_net.interval": 100, "explore.eps_init": 1.0,
          "explore.eps_end": 1e-4, "explore.eps_frames": 100_000, "budget.minutes": 20.0,
@@ -142,17 +142,17 @@ ALGORITHMS: dict[str, Algorithm] = {a.name: a for a in (
               "nodes, frame-once replay, target network, on NavA3C's encoder", "nav-q", "dqn",
               preset=dict(_MAZE_DQN)),
     Algorithm("wire-dqn-gt", "rl", "buzz-wire DQN on ground-truth features (seed 002's pi_GT)",
-              "wire-q-features", "dqn", preset={**_WIRE, "wire.features": "truth",
+              "wire-q-features", "dqn", preset={**_WIRE, "buzzwire.features": "truth",
                                                   "eval.video": False},
               world="buzzwire"),
     Algorithm("wire-dqn-ef", "rl", "buzz-wire DQN on FENet's estimated features with the "
               "feature-noise profile (seed 002's pi_EF)", "wire-q-features", "dqn",
-              preset={**_WIRE, "wire.features": "estimated", "noise.features": "profile",
+              preset={**_WIRE, "buzzwire.features": "estimated", "noise.features": "profile",
                       "nodes.count": 2},  # a node renders and runs FENet: ~120 steps/s
               world="buzzwire"),
     Algorithm("wire-dqn-pixels", "rl", "buzz-wire end-to-end DQN from the loop camera's pixels "
               "(seed 002 section 4.4; FENet's trunk, frozen)", "wire-q-pixels", "dqn", preset={
-                  **_WIRE, "wire.features": "none", "wire.noop": False, "optim.batch_size": 64, "replay.capacity": 150_000},
+                  **_WIRE, "buzzwire.features": "none", "buzzwire.noop": False, "optim.batch_size": 64, "replay.capacity": 150_000},
               world="buzzwire"),
     Algorithm("ppo", "rl", "appoNav (seed 003): asynchronous clipped PPO on NavA3C+D1D2 with "
               "depth auxiliaries", "nav-a3c-d1d2", "ppo-depth", preset=dict(_RL_WORLD)),

@@ -26,7 +26,7 @@ from pipeline.config.algorithms import (AC, ALGORITHMS, ALPHA, BETA, DISAGREEMEN
 
 
 from pipeline.config.fields import _opt
-from pipeline.config.options_wire import Noise, Wire
+from pipeline.config.options_wire import BuzzWire, Noise
 
 
 @dataclass
@@ -305,7 +305,7 @@ class Ray:
                                  lo=0)
 
 
-GROUPS = {"budget": Budget, "world": World, "wire": Wire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
+GROUPS = {"budget": Budget, "world": World, "buzzwire": BuzzWire, "noise": Noise, "nodes": Nodes, "schedule": Schedule, "net": Net,
           "optim": Optim, "replay": Replay, "loss": Loss, "explore": Explore,
           "target_net": TargetNet, "onpolicy": OnPolicy, "eval": Eval, "log": Log, "ray": Ray}
 
@@ -326,7 +326,7 @@ class Config:
                                "one seed gives identical datasets and metrics.csv")
     budget: Budget = field(default_factory=Budget)
     world: World = field(default_factory=World)
-    wire: Wire = field(default_factory=Wire)
+    buzzwire: BuzzWire = field(default_factory=BuzzWire)
     noise: Noise = field(default_factory=Noise)
     nodes: Nodes = field(default_factory=Nodes)
     schedule: Schedule = field(default_factory=Schedule)
@@ -375,14 +375,17 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
 #: lists the new keys only.
 RENAMED = {"target.mode": "target_net.mode", "target.interval": "target_net.interval",
            "target.tau": "target_net.tau", "optim.optimizer": "optim.optimiser",
-           "schedule.trajectories": "schedule.beta_pass_runs"}
+           "schedule.trajectories": "schedule.beta_pass_runs",
+           **{f"wire.{leaf}": f"buzzwire.{leaf}" for leaf in (
+               "features", "fenet", "fenet_minutes", "fenet_images", "fenet_trunk", "reward",
+               "noop", "max_steps")}}
 RENAMED_UNTIL = "0.3.0"
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
 ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch"}
 #: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
 EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
-                  "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "wire.features", "wire.fenet",
+                  "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "buzzwire.features", "buzzwire.fenet",
                   "noise.features", "noise.gaussian_blur", "noise.motion_blur")
 
 

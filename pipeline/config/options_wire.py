@@ -1,4 +1,4 @@
-"""The option groups of seed 002's buzz wire (``wire.*``, ``noise.*``), part of the one option
+"""The option groups of seed 002's buzz wire (``buzzwire.*``, ``noise.*``), part of the one option
 tree of :mod:`pipeline.config.options` (which imports them into :data:`~pipeline.config.options.GROUPS`)."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pipeline.config.fields import _opt
 
 
 @dataclass
-class Wire:
+class BuzzWire:
     """Seed 002's buzz wire (envs.buzzwire): what the DQN observes, rewards, image noise."""
 
     features: str = _opt("truth", "the 46 one-hot features the DQN sees: 'truth' (computed from "
@@ -26,7 +26,7 @@ class Wire:
                              "labels, expert episodes with random actions on training "
                              "wires)", algos=WIRE, lo=64)
     fenet_trunk: bool = _opt(True, "start the pixel network's convolutions and shared layer "
-                             "from a FENet (wire.fenet, or one trained at the start) and keep "
+                             "from a FENet (buzzwire.fenet, or one trained at the start) and keep "
                              "them frozen, as seed 002 did; false: train them from scratch",
                              algos=("wire-dqn-pixels",))
     reward: str = _opt("sparse", "'sparse' (seed 002: -100 per step from the first hit, +2000 "
@@ -51,3 +51,15 @@ class Noise:
                               algos=WIRE, lo=0)
     motion_blur: int = _opt(0, "motion blur kernel length (pixels; seed 002: 5, 10, 20) along "
                             "the loop's heading; 0 = off", algos=WIRE, lo=0)
+
+
+def __getattr__(name):
+    """``Wire`` (the ``wire.*`` group) is :class:`BuzzWire` (``buzzwire.*``) now; the old name
+    still resolves, with a DeprecationWarning, until 0.3.0."""
+    if name != "Wire":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import warnings
+
+    warnings.warn("pipeline.config.options_wire.Wire is now BuzzWire; the old name goes in "
+                  "0.3.0", DeprecationWarning, stacklevel=2)
+    return BuzzWire

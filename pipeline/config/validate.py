@@ -170,15 +170,15 @@ def _check_world(config) -> None:
 def _check_wire(config, count: int) -> None:
     from pipeline.config.algorithms import algorithm
 
-    wire, network = config.wire, algorithm(config.algo).network
+    wire, network = config.buzzwire, algorithm(config.algo).network
     if count == 0:
         _fail("world.test_suite", config.world.test_suite, "the evaluation needs fixed wires: "
               "use wire-sine-50, wire-multisine-50 or a wire suite file")
     if network == "wire-q-features" and wire.features == "none":
-        _fail("wire.features", wire.features, f"{config.algo} acts on features: use truth or "
+        _fail("buzzwire.features", wire.features, f"{config.algo} acts on features: use truth or "
               "estimated")
     if network != "wire-q-features" and wire.features != "none":
-        _fail("wire.features", wire.features, f"{config.algo} acts on pixels: use none")
+        _fail("buzzwire.features", wire.features, f"{config.algo} acts on pixels: use none")
     size = config.noise.gaussian_blur
     if size and (size < 3 or size % 2 == 0):
         _fail("noise.gaussian_blur", size, "give an odd kernel size of at least 3 (e.g. 21, 31, "
@@ -187,7 +187,7 @@ def _check_wire(config, count: int) -> None:
         _fail("noise.motion_blur", 1, "give a kernel length of at least 2 (e.g. 5, 10, 20) or "
               "0 for none")
     if wire.fenet and not Path(wire.fenet).is_file():
-        _fail("wire.fenet", wire.fenet, "no such file; give the fenet.pt of a run that "
+        _fail("buzzwire.fenet", wire.fenet, "no such file; give the fenet.pt of a run that "
               "trained one (runs/<run>/fenet.pt) or '' to train one at the start")
 
 

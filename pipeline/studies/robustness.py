@@ -12,7 +12,7 @@ both evaluation suites (``wire-sine-50``, ``wire-multisine-50``), one episode a 
 =================  ===================================================================
 
 A run on ground-truth features (``wire-dqn-gt``) is evaluated through a FENet: its own
-``wire.fenet`` or the one given (``fenet=runs/<a wire-dqn-ef run>/fenet.pt``). A pixel run
+``buzzwire.fenet`` or the one given (``fenet=runs/<a wire-dqn-ef run>/fenet.pt``). A pixel run
 (``wire-dqn-pixels``) has no features: it gets the clean and the blurred conditions.
 The conditions run in ``workers`` processes; ``robustness.json`` and ``robustness.md`` are
 written into the run directory. Command line::
@@ -58,14 +58,14 @@ def evaluations(run_dir, fenet: str = "", layouts: int = 0) -> list[tuple[str, s
     from pipeline.runs.rundir import RunDir
 
     config = RunDir.read(run_dir).config
-    pixels = config.wire.features == "none"
+    pixels = config.buzzwire.features == "none"
     base = {"eval.video": "false", "noise.features": "off"}
     if layouts:
         base["eval.layouts"] = str(layouts)
     if not pixels:
-        base["wire.features"] = "estimated"
+        base["buzzwire.features"] = "estimated"
         if fenet:
-            base["wire.fenet"] = fenet
+            base["buzzwire.fenet"] = fenet
     out = []
     for suite in SUITES:
         for name, options in CONDITIONS.items():

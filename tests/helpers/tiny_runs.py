@@ -23,10 +23,10 @@ FAMILY = {
     "ac": {"image_size": "24,32", "frames_per_batch": "16", "time_limit": "3",
            "eval.episodes": "2"},
     # the buzz wire: 16x16 views, 20-step episodes, a FENet of 64 views trained for ~1 s
-    "wire": {"image_size": "16,16", "frames_per_batch": "16", "wire.max_steps": "20",
+    "wire": {"image_size": "16,16", "frames_per_batch": "16", "buzzwire.max_steps": "20",
              "replay.capacity": "2000", "replay.min_size": "32", "batch_size": "16",
              "updates_per_batch": "2", "n_steps": "3", "eval.video": "true",
-             "wire.fenet_minutes": "0.02", "wire.fenet_images": "64"},
+             "buzzwire.fenet_minutes": "0.02", "buzzwire.fenet_images": "64"},
 }
 UPDATES = 12
 #: Baselines that train nothing (seed 001's random walk): a budget of frames, no update.

@@ -8,7 +8,8 @@ from pipeline.__main__ import main
 from pipeline.config.algorithms import ALGORITHMS, ALL, markdown_table
 from pipeline.config.errors import ConfigError
 from pipeline.config.resolve import help_text, make_config, preset
-from pipeline.config.options import RENAMED, RENAMED_UNTIL, RESUMABLE, options
+from pipeline.config.options import (EVAL_OVERRIDES, GROUPS, RENAMED, RENAMED_UNTIL, RESUMABLE,
+                                     options)
 from pipeline.runs.rundir import RunDir
 
 
@@ -220,7 +221,11 @@ def test_random_textures_take_their_own_defaults_unless_set(algo):
 #: A value other than the default for each renamed option's new key (its old spelling must give
 #: the same config).
 RENAMED_VALUES = {"target_net.mode": "soft", "target_net.interval": "7", "target_net.tau": "0.25",
-                  "optim.optimiser": "sgd", "schedule.beta_pass_runs": "7"}
+                  "optim.optimiser": "sgd", "schedule.beta_pass_runs": "7",
+                  "buzzwire.features": "estimated", "buzzwire.fenet": __file__,  # a file that is
+                  "buzzwire.fenet_minutes": "2", "buzzwire.fenet_images": "1000",  # there
+                  "buzzwire.fenet_trunk": "false", "buzzwire.reward": "sparse",
+                  "buzzwire.noop": "false", "buzzwire.max_steps": "100"}
 
 
 def _algo_of(key: str) -> str:
@@ -282,3 +287,28 @@ def test_a_config_json_with_old_option_names_reopens_to_the_same_values(new, cap
     assert old != config.to_dict()
     assert reopen_config(old) == config
     assert capsys.readouterr().err == ""  # an old run opens silently
+
+
+def test_the_wire_group_is_the_buzzwire_group(capsys, fresh_notes):
+    """``wire.*``, 0.1.0's group of the buzz wire's options, is ``buzzwire.*``: an override
+    with the one-line note, a saved ``config.json``'s ``wire`` group silently; bare leaves
+    resolve as before."""
+    from pipeline.config.resolve import reopen_config
+
+    config = make_config("wire-dqn-gt", {"wire.features": "estimated", "wire.max_steps": "50"})
+    assert config.buzzwire.features == "estimated" and config.buzzwire.max_steps == 50
+    assert capsys.readouterr().err == "".join(
+        f"note: option wire.{leaf} is now buzzwire.{leaf}; the old name goes in "
+        f"{RENAMED_UNTIL}\n" for leaf in ("features", "max_steps"))
+    saved = config.to_dict()
+    saved["wire"] = saved.pop("buzzwire")
+    assert reopen_config(saved) == config
+    assert reopen_config(saved, {"wire.fenet": __file__}, allowed=EVAL_OVERRIDES).buzzwire.fenet \
+        == __file__  # python -m pipeline eval RUN=<dir> wire.fenet=...
+    assert make_config("wire-dqn-gt", {"fenet": __file__, "noop": "false"}).buzzwire.noop is False
+    assert "wire" not in config.to_dict() and "wire" not in GROUPS
+    from pipeline.config import options_wire
+
+    with pytest.warns(DeprecationWarning, match="options_wire.Wire is now BuzzWire"):
+        assert options_wire.Wire is options_wire.BuzzWire
+

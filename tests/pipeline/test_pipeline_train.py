@@ -110,9 +110,9 @@ def _agent_drives_the_gymnasium_wire(run):
     ``features_obs=True``)."""
     import gymnasium
 
-    gt = run.config.wire.features == "truth"
+    gt = run.config.buzzwire.features == "truth"
     env = gymnasium.make("mindagger/BuzzWire-v0", suite="wire-sine-50", features_obs=gt,
-                         image_size=tuple(run.config.world.image_size), noop=run.config.wire.noop)
+                         image_size=tuple(run.config.world.image_size), noop=run.config.buzzwire.noop)
     agent = load_agent(run.path)
     obs, _ = env.reset(seed=0)
     for _ in range(3):

@@ -116,16 +116,16 @@ def test_wire_options_are_checked_and_the_maze_options_refused():
     for overrides, words in [({"textures": "random"}, "applies to algo"),
                              ({"noise.gaussian_blur": "20"}, "odd kernel"),
                              ({"noise.motion_blur": "1"}, "at least 2"),
-                             ({"wire.features": "none"}, "acts on features"),
+                             ({"buzzwire.features": "none"}, "acts on features"),
                              ({"world.test_suite": "wire-train"}, "fixed wires"),
                              ({"world.test_suite": "course-test"}, "no such wire suite"),
-                             ({"wire.fenet": "/no/such/fenet.pt"}, "no such file")]:
+                             ({"buzzwire.fenet": "/no/such/fenet.pt"}, "no such file")]:
         with pytest.raises(ConfigError, match=words):
             make_config("wire-dqn-gt", overrides)
     with pytest.raises(ConfigError, match="acts on pixels"):
-        make_config("wire-dqn-pixels", {"wire.features": "truth"})
+        make_config("wire-dqn-pixels", {"buzzwire.features": "truth"})
     # a bare leaf that two groups have goes to the one this algorithm has
-    assert make_config("wire-dqn-gt", {"reward": "end_to_end"}).wire.reward == "end_to_end"
+    assert make_config("wire-dqn-gt", {"reward": "end_to_end"}).buzzwire.reward == "end_to_end"
     assert make_config("dqn", {"reward": "progress"}).world.reward == "progress"
     c = make_config("wire-dqn-ef")
     assert (c.loss.gamma, c.optim.batch_size, c.target_net.interval) == (0.4, 256, 100)
@@ -141,18 +141,18 @@ def test_robustness_conditions_per_preset_and_a_missing_fenet_named(tmp_path, ca
             for a in ("wire-dqn-gt", "wire-dqn-ef", "wire-dqn-pixels")}
     ef = evaluations(runs["wire-dqn-ef"], layouts=3)
     assert [(s, c) for s, c, _ in ef] == [(s, c) for s in SUITES for c in CONDITIONS]
-    assert all(o["wire.features"] == "estimated" and o["eval.layouts"] == "3" for *_, o in ef)
+    assert all(o["buzzwire.features"] == "estimated" and o["eval.layouts"] == "3" for *_, o in ef)
     assert dict((c, o.get("noise.gaussian_blur")) for s, c, o in ef)["gauss 31"] == "31"
     pixels = evaluations(runs["wire-dqn-pixels"])
     assert {c for _, c, _ in pixels} == {"clean", *[c for c in CONDITIONS if " " in c]}
-    assert all("wire.features" not in o for *_, o in pixels)
+    assert all("buzzwire.features" not in o for *_, o in pixels)
     gt = evaluations(runs["wire-dqn-gt"], fenet=str(tmp_path / "f.pt"))
-    assert all(o["wire.fenet"] == str(tmp_path / "f.pt") for *_, o in gt)
+    assert all(o["buzzwire.fenet"] == str(tmp_path / "f.pt") for *_, o in gt)
     from pipeline.__main__ import main
 
     # a pi_GT run has no FENet of its own: the command says which file to give, before work
     assert main(["robustness", f"RUN={runs['wire-dqn-gt']}"]) == 2
-    assert "trained without one); give wire.fenet=" in capsys.readouterr().err
+    assert "trained without one); give buzzwire.fenet=" in capsys.readouterr().err
     assert main(["robustness", f"RUN={runs['wire-dqn-ef']}"]) == 2  # stopped before its FENet
     assert "resume it" in capsys.readouterr().err
     assert not (runs["wire-dqn-ef"] / "robustness.json").exists()
@@ -165,7 +165,7 @@ def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
     fenet = FENet((32, 32))
     save_fenet(fenet, {"accuracy": {}}, tmp_path / "fenet.pt")
     config = make_config("wire-dqn-pixels", {"image_size": "32,32",
-                                             "wire.fenet": str(tmp_path / "fenet.pt")})
+                                             "buzzwire.fenet": str(tmp_path / "fenet.pt")})
     network = networks.build_network(*networks.network_spec(config))
     networks.init_network(config, network)
     pixel_net = next(m for m in network.modules() if type(m).__name__ == "PixelQNet")
@@ -177,7 +177,7 @@ def test_pixel_dqn_starts_from_a_fenet_trunk_and_keeps_it_frozen(tmp_path):
     td = envs.make_env(world="buzzwire", suite="wire-sine-50", image_size=(32, 32),
                        noop=False, seed=0).reset()
     assert network(td)["action_value"].shape == (26,)
-    scratch = make_config("wire-dqn-pixels", {"image_size": "32,32", "wire.fenet_trunk": "false"})
+    scratch = make_config("wire-dqn-pixels", {"image_size": "32,32", "buzzwire.fenet_trunk": "false"})
     free = networks.build_network(*networks.network_spec(scratch))
     networks.init_network(scratch, free)  # no FENet needed, nothing frozen
     assert all(p.requires_grad for p in free.parameters())

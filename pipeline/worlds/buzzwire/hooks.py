@@ -1,7 +1,7 @@
 """The buzz wire's answers to the generic stages (:class:`pipeline.worlds.hooks.WorldHooks`):
 a run that observes FENet's estimated features (``wire-dqn-ef``), or whose pixel network starts
 from FENet's trunk (``wire-dqn-pixels``), has a FENet — its own ``<run>/fenet.pt``, trained
-before the budget, or the one ``wire.fenet`` names — loaded into its envs, its learner and
+before the budget, or the one ``buzzwire.fenet`` names — loaded into its envs, its learner and
 ``load_agent``'s policy, and checked before an evaluation."""
 
 from __future__ import annotations
@@ -20,55 +20,55 @@ from pipeline.worlds.hooks import WorldHooks
 
 def observes_fenet(config) -> bool:
     """The run's DQN observes FENet's estimated features (its envs run a FENet)."""
-    return config.algo in WIRE and config.wire.features == "estimated"
+    return config.algo in WIRE and config.buzzwire.features == "estimated"
 
 
 def needs_fenet(config) -> bool:
     """The run needs a FENet to train: it observes FENet's features, or its pixel network
     starts from FENet's trunk."""
     return observes_fenet(config) or (config.algo == "wire-dqn-pixels" and
-                                      config.wire.fenet_trunk)
+                                      config.buzzwire.fenet_trunk)
 
 
 def resolve_fenet(config, run_path) -> None:
-    """A run observing estimated features with ``wire.fenet=''`` uses ``<run>/fenet.pt`` (set
+    """A run observing estimated features with ``buzzwire.fenet=''`` uses ``<run>/fenet.pt`` (set
     in ``config`` in memory; ``config.json`` keeps '')."""
-    if needs_fenet(config) and not config.wire.fenet:
-        config.wire.fenet = str(Path(run_path) / "fenet.pt")
+    if needs_fenet(config) and not config.buzzwire.fenet:
+        config.buzzwire.fenet = str(Path(run_path) / "fenet.pt")
 
 
 def require_fenet(config) -> None:
     """Before evaluating ``config`` (resolved): a ConfigError naming the fix where it observes
     estimated features and its FENet file is missing."""
-    if not observes_fenet(config) or Path(config.wire.fenet).is_file():
+    if not observes_fenet(config) or Path(config.buzzwire.fenet).is_file():
         return
     why = ("its run stopped before its FENet was trained; resume it" if config.algo ==
            "wire-dqn-ef" else "the run trained without one")
-    raise ConfigError(f"option wire.features='estimated': no FENet at {config.wire.fenet} "
-                      f"({why}); give wire.fenet=runs/<a wire-dqn-ef run>/fenet.pt or a FENet "
+    raise ConfigError(f"option buzzwire.features='estimated': no FENet at {config.buzzwire.fenet} "
+                      f"({why}); give buzzwire.fenet=runs/<a wire-dqn-ef run>/fenet.pt or a FENet "
                       "made by python -m pipeline.worlds.buzzwire.fenet")
 
 
 def prepare_fenet(run, log=print) -> None:
-    """Before a run's budget starts: train its own FENet (``wire.fenet_minutes``) unless its
-    ``fenet.pt`` exists already (a resumed run, or one given with ``wire.fenet``)."""
+    """Before a run's budget starts: train its own FENet (``buzzwire.fenet_minutes``) unless its
+    ``fenet.pt`` exists already (a resumed run, or one given with ``buzzwire.fenet``)."""
     config = run.config
-    if not needs_fenet(config) or Path(config.wire.fenet).is_file():
+    if not needs_fenet(config) or Path(config.buzzwire.fenet).is_file():
         return
-    net, report = train_fenet(tuple(config.world.image_size), minutes=config.wire.fenet_minutes,
-                              images=config.wire.fenet_images, seed=config.seed, log=log)
-    save_fenet(net, report, config.wire.fenet)
-    log(f"FENet saved to {config.wire.fenet}:\n{table(report)}")
+    net, report = train_fenet(tuple(config.world.image_size), minutes=config.buzzwire.fenet_minutes,
+                              images=config.buzzwire.fenet_images, seed=config.seed, log=log)
+    save_fenet(net, report, config.buzzwire.fenet)
+    log(f"FENet saved to {config.buzzwire.fenet}:\n{table(report)}")
 
 
 def init_network(cfg, network) -> None:
-    """``wire-dqn-pixels`` with ``wire.fenet_trunk`` takes its trunk from the run's FENet and
+    """``wire-dqn-pixels`` with ``buzzwire.fenet_trunk`` takes its trunk from the run's FENet and
     freezes it."""
     from losses.networks import PixelQNet
 
-    if algorithm(cfg.algo).network != "wire-q-pixels" or not cfg.wire.fenet_trunk:
+    if algorithm(cfg.algo).network != "wire-q-pixels" or not cfg.buzzwire.fenet_trunk:
         return
-    fenet = load_fenet(cfg.wire.fenet)
+    fenet = load_fenet(cfg.buzzwire.fenet)
     for module in network.modules():
         if isinstance(module, PixelQNet):
             module.load_trunk(fenet, freeze=True)
@@ -84,7 +84,7 @@ def agent_policy(config, policy):
     if not observes_fenet(config):
         return policy
     require_fenet(config)
-    return EstimatedFeatures(load_fenet(config.wire.fenet), policy)
+    return EstimatedFeatures(load_fenet(config.buzzwire.fenet), policy)
 
 
 class EstimatedFeatures(TensorDictModuleBase):

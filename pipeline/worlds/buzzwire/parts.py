@@ -30,7 +30,7 @@ class WireTransforms:
 
 def wire_options(cfg, evaluation: bool) -> dict:
     """``envs.buzzwire.BuzzConfig`` options of a buzz-wire run's training or evaluation world."""
-    w, n = cfg.wire, cfg.noise
+    w, n = cfg.buzzwire, cfg.noise
     sees_pixels = w.features != "truth" or n.gaussian_blur or n.motion_blur
     video = evaluation and cfg.eval.video  # the evaluation's MP4 shows the camera
     return {"world": "buzzwire", "image_size": tuple(cfg.world.image_size),
@@ -39,7 +39,7 @@ def wire_options(cfg, evaluation: bool) -> dict:
 
 
 def wire_transforms(cfg) -> WireTransforms | None:
-    w, n = cfg.wire, cfg.noise
+    w, n = cfg.buzzwire, cfg.noise
     if w.features != "estimated" and n.features == "off" and not (n.gaussian_blur or
                                                                    n.motion_blur):
         return None
