@@ -143,6 +143,8 @@ class WorkerInit:
 
     def __call__(self) -> None:
         die_with_parent(self.parent)
+        # A terminal's Ctrl-C reaches the whole process group: the main process stops the nodes.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         if self.nice:
             os.nice(self.nice)
         for name in GL_THREAD_VARIABLES:

@@ -13,7 +13,9 @@ options with its defaults). A bad option, a damaged or foreign run file, a run d
 by another process, a broken off-screen GL set-up or too little free space ends the command
 with one line on stderr and exit status 2 before any work starts (no run directory is created,
 nothing is changed). A run that stops safely mid-way (a non-finite loss, a full disk) ends with
-one line and exit status 1; it resumes from its last checkpoint.
+one line and exit status 1; it resumes from its last checkpoint. Ctrl-C (SIGINT) or SIGTERM
+stops a run within seconds (nodes, evaluation and checkpoint: :mod:`pipeline.runs.stop`), prints
+the command that resumes it and exits with 130 or 143; a second Ctrl-C stops at once.
 """
 
 from __future__ import annotations
@@ -78,11 +80,22 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
     return parser
 
 
+#: What a stopped command tells the user to run again (set once its run directory is known).
+_RESUME: dict = {"command": ""}
+
+
 def main(argv=None) -> int:
+    from pipeline.runs import stop
+
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(_algo_in(argv)).parse_args(argv)
+    _RESUME["command"] = ""
     try:
-        return _command(args)
+        with stop.handling():
+            rc = _command(args)
+            return _stopped(stop) if stop.asked() else rc
+    except KeyboardInterrupt:  # a stop asked outside a loop, or a second Ctrl-C
+        return _stopped(stop)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -94,6 +107,13 @@ def main(argv=None) -> int:
     except RunStopped as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
+
+
+def _stopped(stop) -> int:
+    """One line for a stop the user asked: what to run to carry on; 130 (SIGINT) or 143."""
+    again = f"; resume with: {_RESUME['command']}" if _RESUME["command"] else ""
+    print(f"stopped by {stop.signal_name() or 'SIGINT'}{again}", file=sys.stderr, flush=True)
+    return stop.exit_code() if stop.asked() else 130
 
 
 def _damaged_store(err: BaseException) -> bool:
@@ -117,10 +137,12 @@ def _command(args) -> int:
 
         _study_folder(overrides)
         options = compare_options(overrides)  # every run is checked before any trains
+        _RESUME["command"] = "the same command (finished runs are kept)"
         print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
         return 0
     run = _open_run(args, overrides)
     print(f"run directory: {run.path}", file=sys.stderr)
+    _RESUME["command"] = f"make train RUN={run.path}"
     from pipeline.loops.train import train
 
     print(_format(train(run)))

@@ -31,7 +31,7 @@ import time
 import torch
 
 from pipeline.build import networks
-from pipeline.runs import safety
+from pipeline.runs import safety, stop
 from pipeline.config.errors import ConfigError
 from pipeline.reporting import figures
 from pipeline.reporting.progress import Progress
@@ -175,7 +175,8 @@ class Harness:
         return min(1.0, max(shares))
 
     def done(self) -> bool:
-        return self.budget_fraction() >= 1.0
+        """The budget is spent, or a stop was asked (SIGINT, SIGTERM: :mod:`pipeline.runs.stop`)."""
+        return self.budget_fraction() >= 1.0 or stop.asked()
 
     def learning_rate(self) -> float:
         """Cosine decay from ``optim.lr`` to ``optim.lr * optim.lr_final`` over the budget."""
@@ -215,28 +216,34 @@ class Harness:
         self.last_row: dict = {}
         self._logged_at = self.counters["learner_updates"]
         self._start_logger()
-        finished = False
+        with stop.deferring():  # a signal from here on asks the loop to stop
+            finished = False
+            try:
+                nodes.start()
+                yield self
+                finished = True
+            finally:
+                self._end(finished)
+
+    def _end(self, finished: bool) -> None:
+        """The session's end, each step even if one before it failed: the final evaluation
+        (not after a stop asked), the nodes, the evaluation process, the checkpoint, the logger."""
+        self._progress.close()
         try:
-            nodes.start()
-            yield self
-            finished = True
+            if finished and not stop.asked():
+                self._final_evaluation()
         finally:
-            self._progress.close()
+            self._session["nodes"].shutdown()
+            self._release_gpus()
+            if self._evaluator is not None:
+                self._evaluator.close()
             try:
                 if finished:
-                    self._final_evaluation()
+                    self._checkpoint_or_stop()
+                else:  # the exception on its way out says why
+                    self.checkpoint()
             finally:
-                nodes.shutdown()
-                self._release_gpus()
-                if self._evaluator is not None:
-                    self._evaluator.close()
-                try:
-                    if finished:
-                        self._checkpoint_or_stop()
-                    else:  # the exception on its way out says why
-                        self.checkpoint()
-                finally:
-                    self._close_logger()
+                self._close_logger()
 
     def _release_gpus(self) -> None:
         if self._gpus is not None:

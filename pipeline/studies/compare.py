@@ -47,6 +47,7 @@ from pipeline.config.errors import ConfigError
 from pipeline.eval.session import json_metrics
 from pipeline.reporting import seeds as stats
 from pipeline.runs.files import read_metrics, replace_rows
+from pipeline.runs import stop
 from pipeline.runs.rundir import RunDir
 
 
@@ -238,6 +239,7 @@ def _train_and_evaluate(config, study: Study, final_layouts: int = 0) -> dict:
         train(RunDir.resume(path))
     else:
         train(RunDir.create(config))
+    stop.raise_if_asked()  # a run stopped when asked: no final evaluation, no next run
     suites = {suite: _final_eval(path, suite, study, final_layouts, name)
               for suite, name in ((study.final_suite, "final-eval.json"),
                                   *((s, f"final-eval-{s}.json") for s in study.extra_suites))}

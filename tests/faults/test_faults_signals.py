@@ -1,0 +1,124 @@
+"""Stop when asked: Ctrl-C (SIGINT to the whole process group, as a terminal sends it) and
+SIGTERM (to the trainer alone, as a scheduler or ``timeout`` sends it) end a run of each family
+within 10 s with 130 / 143, leave no process of the run behind, and the run resumes with its
+counters and its dataset; a second Ctrl-C during the shutdown still leaves a resumable run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from tests.helpers.tiny_runs import COMMON, FAMILY
+
+pytestmark = pytest.mark.serial  # each asserts a deadline
+
+#: Seconds a stop may take, from the signal to the exit of the trainer.
+DEADLINE = 10.0
+
+
+def _start(tmp_path: Path, algo: str, name: str) -> subprocess.Popen:
+    family = {"ppo": "ac", "dqn": "dqn"}.get(algo, "imitation")
+    options = {**COMMON, **FAMILY[family], "minutes": "3", "runs_dir": str(tmp_path),
+               "run_name": name, "eval.every_minutes": "0.05", "eval.video": "false"}
+    argv = [sys.executable, "-m", "pipeline", "train", "--algo", algo,
+            *[f"{k}={v}" for k, v in options.items()]]
+    return subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True,  # its own group, as in a terminal
+                            env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+
+
+def _training(run: Path, process: subprocess.Popen, timeout: float = 120.0) -> None:
+    """Until the run has trained and evaluated once (a metrics row), with its nodes up."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        metrics = run / "metrics.csv"
+        if metrics.exists() and len(metrics.read_text().splitlines()) >= 2:
+            return
+        assert process.poll() is None, process.communicate()[1][-3000:]
+        time.sleep(0.2)
+    raise AssertionError(f"{run} wrote no metrics row in {timeout} s")
+
+
+def _stopped(process: subprocess.Popen, send) -> tuple[int, float, str]:
+    start = time.monotonic()
+    send()
+    try:
+        _, err = process.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        raise AssertionError("the run did not stop within 60 s of the signal") from None
+    return process.returncode, time.monotonic() - start, err
+
+
+def _group_gone(pgid: int, grace: float = 5.0) -> list[str]:
+    """The processes still in the run's group after ``grace`` seconds (none expected)."""
+    end = time.monotonic() + grace
+    while True:
+        left = subprocess.run(["pgrep", "-g", str(pgid)], capture_output=True,
+                              text=True).stdout.split()
+        if not left or time.monotonic() > end:
+            return left
+        time.sleep(0.2)
+
+
+def _counters(run: Path) -> dict:
+    return torch.load(run / "checkpoints" / "last.pt", weights_only=True)["counters"]
+
+
+def _resumes(run: Path, updates: int, *extra: str) -> dict:
+    from pipeline.__main__ import main
+
+    before = _counters(run)
+    assert main(["train", f"RUN={run}", f"learner_updates={before['learner_updates'] + updates}",
+                 *extra]) == 0
+    after = _counters(run)
+    assert after["learner_updates"] == before["learner_updates"] + updates
+    for key in ("agent_runs", "frames", "evaluations"):
+        assert after.get(key, 0) >= before.get(key, 0), key
+    return before
+
+
+@pytest.mark.parametrize("algo,how", [("mindagger", "group-SIGINT"), ("ppo", "trainer-SIGTERM")])
+def test_a_signal_stops_a_run_in_seconds_and_it_resumes_where_it_stopped(tmp_path, algo, how):
+    process = _start(tmp_path, algo, algo)
+    run = tmp_path / algo
+    _training(run, process)
+    send = ((lambda: os.killpg(process.pid, signal.SIGINT)) if how == "group-SIGINT"
+            else (lambda: os.kill(process.pid, signal.SIGTERM)))
+    rc, seconds, err = _stopped(process, send)
+    expected = 130 if how == "group-SIGINT" else 143
+    assert rc == expected and seconds < DEADLINE, (rc, seconds, err[-3000:])
+    assert "Traceback" not in err, err[-3000:]
+    name = "SIGINT" if expected == 130 else "SIGTERM"
+    assert f"stopped by {name}; resume with: make train RUN={run}" in err.splitlines()[-1]
+    assert not _group_gone(process.pid), "processes of the run outlived it"
+    if algo == "mindagger":  # the dataset was committed with the checkpoint
+        state = json.loads((run / "dataset" / "state.json").read_text())
+        before = _resumes(run, 4, "minutes=0")
+        assert json.loads((run / "dataset" / "state.json").read_text())["length"] >= state["length"]
+        assert before["agent_runs"] >= 1
+    else:
+        before = _resumes(run, 2, "minutes=0")
+        assert before["frames"] > 0
+
+
+def test_a_second_ctrl_c_during_the_shutdown_stops_at_once_and_the_run_still_resumes(tmp_path):
+    process = _start(tmp_path, "mindagger", "twice")
+    run = tmp_path / "twice"
+    _training(run, process)
+
+    def twice():
+        os.killpg(process.pid, signal.SIGINT)
+        time.sleep(0.3)
+        os.killpg(process.pid, signal.SIGINT)
+
+    rc, seconds, err = _stopped(process, twice)
+    assert rc == 130 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
+    assert not _group_gone(process.pid)
+    _resumes(run, 4, "minutes=0")
