@@ -276,4 +276,9 @@ def _format(result: dict) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if code in (130, 143):  # stopped when asked: a further Ctrl-C must not cut the exit short
+        from pipeline.runs import stop
+
+        stop.ignore_from_now()
+    sys.exit(code)

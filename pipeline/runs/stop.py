@@ -78,6 +78,13 @@ def handling():
             signal.signal(s, handler)
 
 
+def ignore_from_now() -> None:
+    """A process that is exiting after a stop: SIGINT and SIGTERM ignored until it is gone (the
+    interpreter's own shutdown would otherwise die of a second Ctrl-C, not exit 130)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+
+
 @contextlib.contextmanager
 def deferring():
     """Inside: the first signal only asks (:func:`asked`); the loop stops at its next look."""

@@ -2,7 +2,8 @@
 ``world`` of an algorithm row (:class:`pipeline.config.algorithms.Algorithm`) to its
 :class:`~pipeline.worlds.hooks.WorldHooks`; a world absent from it needs none (the mazes, the
 target scenes). Generic modules call :func:`hooks`, never a world's module; a world's package
-imports only ``pipeline.config``, ``pipeline.runs.files``, ``envs`` and ``losses``."""
+imports only ``pipeline.config``, ``pipeline.runs.files``, ``pipeline.runs.stop``, ``envs`` and
+``losses``."""
 
 from __future__ import annotations
 

@@ -122,3 +122,36 @@ def test_a_second_ctrl_c_during_the_shutdown_stops_at_once_and_the_run_still_res
     assert rc == 130 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
     assert not _group_gone(process.pid)
     _resumes(run, 4, "minutes=0")
+
+
+def _command(tmp_path: Path, *argv: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *argv], cwd=tmp_path, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True,
+                            env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+
+
+def test_an_evaluation_stops_at_the_first_ctrl_c_and_writes_nothing(tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "fixtures" / "run-0.1.0-mindagger", run)
+    table = tmp_path / "episodes.csv"
+    process = _command(tmp_path, "pipeline", "eval", f"RUN={run}", "suite=course-test-100",
+                       "episodes=3", "video=false", f"episodes_csv={table}")
+    time.sleep(8.0)  # started and driving (300 episodes to go)
+    assert process.poll() is None, process.communicate()[1][-3000:]
+    rc, seconds, err = _stopped(process, lambda: os.killpg(process.pid, signal.SIGINT))
+    assert rc == 130 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
+    assert err.strip().splitlines()[-1] == "stopped by SIGINT"
+    assert not table.exists() and not _group_gone(process.pid)
+
+
+def test_fenet_training_stops_at_sigterm_and_saves_no_half_trained_fenet(tmp_path):
+    process = _command(tmp_path, "pipeline.worlds.buzzwire.fenet", f"RUN={tmp_path / 'f'}",
+                       "minutes=2", "images=64", "size=16")
+    time.sleep(6.0)  # rendering its views or training
+    rc, seconds, err = _stopped(process, lambda: os.kill(process.pid, signal.SIGTERM))
+    assert rc == 143 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
+    assert "stopped by SIGTERM: no FENet saved" in err
+    assert not (tmp_path / "f" / "fenet.pt").exists()

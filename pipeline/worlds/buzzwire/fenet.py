@@ -26,6 +26,7 @@ import torch
 
 from envs.buzzwire.features import FEATURE_SIZES
 from pipeline.config.resolve import note_renamed
+from pipeline.runs import stop
 
 FORMAT = "mindagger-fenet/1"
 #: Seed 002's Table 3.2: per-feature accuracy of its FENet, percent.
@@ -161,13 +162,22 @@ def main(argv=None) -> int:
               file=sys.stderr)
         return 2
     size = int(args.get("size", 64))
-    net, report = train_fenet((size, size), minutes=float(args.get("minutes", 4)),
-                              images=int(args.get("images", 20_000)),
-                              seed=int(args.get("seed", 0)))
+    with stop.handling():  # a signal ends the training at once: nothing is saved
+        try:
+            net, report = train_fenet((size, size), minutes=float(args.get("minutes", 4)),
+                                      images=int(args.get("images", 20_000)),
+                                      seed=int(args.get("seed", 0)))
+        except KeyboardInterrupt:
+            print(f"stopped by {stop.signal_name() or 'SIGINT'}: no FENet saved; give the same "
+                  "command again", file=sys.stderr)
+            return stop.exit_code() if stop.asked() else 130
     save_fenet(net, report, Path(args["RUN"]) / "fenet.pt")
     print(table(report))
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    code = main()
+    if code in (130, 143):
+        stop.ignore_from_now()
+    raise SystemExit(code)
