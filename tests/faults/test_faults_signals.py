@@ -155,3 +155,18 @@ def test_fenet_training_stops_at_sigterm_and_saves_no_half_trained_fenet(tmp_pat
     assert rc == 143 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
     assert "stopped by SIGTERM: no FENet saved" in err
     assert not (tmp_path / "f" / "fenet.pt").exists()
+
+
+def test_a_study_stops_its_current_run_and_starts_no_other(tmp_path):
+    options = {**COMMON, **FAMILY["imitation"], "minutes": "2", "eval.every_minutes": "0.05",
+               "eval.video": "false", "runs_dir": str(tmp_path), "run_name": "study"}
+    process = _command(tmp_path, "pipeline", "compare", "seeds=0", "algos=mindagger,bc",
+                       "final_layouts=1", *[f"{k}={v}" for k, v in options.items()])
+    first = tmp_path / "study" / "mindagger-seed0"
+    _training(first, process)
+    rc, seconds, err = _stopped(process, lambda: os.killpg(process.pid, signal.SIGINT))
+    assert rc == 130 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
+    assert "resume with: the same command" in err.strip().splitlines()[-1]
+    assert sorted(p.name for p in (tmp_path / "study").iterdir()) == ["mindagger-seed0"]
+    assert (first / "checkpoints" / "last.pt").exists() and not (first / "final-eval.json").exists()
+    assert not _group_gone(process.pid)
