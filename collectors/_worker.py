@@ -108,9 +108,25 @@ def mp_context(method: str | None = None):
         from multiprocessing import forkserver
 
         multiprocessing.set_forkserver_preload(list(PRELOAD))  # read when the server starts
-        with child_environment(1):
+        with child_environment(1), _sigint_ignored():
             forkserver.ensure_running()
     return multiprocessing.get_context(method)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while the fork server starts: the server, and every child it forks (the
+    nodes, the evaluation process, a study's workers), then ignore it from their first
+    instruction. A terminal's Ctrl-C reaches the whole process group; the main process stops
+    its children in order, and a child interrupted mid-import would print a traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager

@@ -56,8 +56,7 @@ def _handle(signum, _frame) -> None:
         _STATE["signum"] = signum
     if first and _STATE["deferring"]:
         again = "; Ctrl-C again to stop at once" if signum == signal.SIGINT else ""
-        print(f"{signal.Signals(signum).name}: stopping: the nodes, the evaluation and a "
-              f"checkpoint{again}", file=sys.stderr, flush=True)
+        print(f"{signal.Signals(signum).name}: stopping{again}", file=sys.stderr, flush=True)
     elif first or signum == signal.SIGINT:
         raise KeyboardInterrupt
 
