@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDict
 
 from envs.actions import TURN_LEFT, TURN_RIGHT
+from envs.targets import load_target_suite
 from pipeline.build import networks, parts
 from pipeline.build.augment import mirror_half
 from pipeline.config.validate import validate
@@ -43,8 +44,22 @@ def test_the_nodes_policy_reads_both_views_and_the_scene():
     policy = parts.PolicyFactory(cfg, "nodes", parts.schedule_and_filter(cfg)[0])()
     assert {"pixels", "target", "scene_id", "expert_action"} <= set(policy.in_keys)
     env = parts.world_factory(cfg)(seed=0)
-    td = policy(env.reset())
+    state = env.reset()
+    td = policy(state.clone())
     assert td["logits"].shape == (4,) and 0 <= int(td["action"]) < 4
+    # the learner's logits are those of this view, this target and this scene: each changed
+    # alone (everything else the same) changes them, and the same inputs give the same ones
+    logits = lambda changes: policy(state.clone().update(changes))["logits"]
+    assert torch.equal(logits({}), td["logits"])
+    scenes = len(load_target_suite(cfg.world.train_suite))
+    other = env.rollout(40, break_when_any_done=False)
+    views = [v for v in other["next", "target"] if not torch.equal(v, state["target"])]
+    assert views, "the 40 steps met no other target view"
+    for changes in ({"target": views[0]}, {"target": torch.zeros_like(state["target"])},
+                    {"scene_id": (state["scene_id"] + 1) % scenes},
+                    {"pixels": torch.zeros_like(state["pixels"])}):
+        assert not torch.allclose(logits(changes), td["logits"]), \
+            f"the policy's logits ignore {set(changes)}"
 
 
 @pytest.mark.parametrize("overrides, problem", [
