@@ -73,8 +73,31 @@ def test_bad_target_options_are_refused_with_the_fix(overrides, problem):
 
 
 def test_a_shared_head_evaluates_on_scenes_never_trained_on():
-    validate(target_config(**{"world.test_suite": "target-heldout-scenes",
-                              "net.shared_head": "true"}))
+    cfg = target_config(**{"world.test_suite": "target-heldout-scenes",
+                           "net.shared_head": "true"})
+    validate(cfg)
+    kind, options = networks.network_spec(cfg)
+    assert kind == "siamese" and options["shared_head"]
+    network = networks.build_network(kind, options)
+    assert network.num_scenes == 1 and len(network.heads) == 1  # not one per training scene
+    # it drives an episode of a held-out scene, with the evaluation's policy: any scene id
+    # (none of the training scenes', none a head of its own) gives the same logits
+    policy = parts.PolicyFactory(cfg, "eval").wrap(network)
+    env = parts.world_factory(cfg, cfg.world.test_suite)(seed=0)
+    trained = {scene.name for scene in load_target_suite(cfg.world.train_suite)}
+    held_out = {getattr(scene, "name", scene) for scene in env.task.scenes}
+    assert held_out and not trained & held_out  # scenes it never saw
+    td = env.reset()
+    for _ in range(8):
+        td = policy(td)
+        assert td["logits"].shape == (4,) and torch.isfinite(td["logits"]).all()
+        assert 0 <= int(td["action"]) < 4
+        for scene in (0, 7, 8, 100):  # 8 training scenes; 100: far beyond any
+            again = policy(td.clone().update({"scene_id": torch.tensor(scene)}))
+            assert torch.allclose(again["logits"], td["logits"])
+        td = env.step(td)["next"]
+        if td["done"].any():
+            break
 
 
 def test_mirror_flips_the_view_and_the_target_view_of_the_same_rows():
