@@ -7,6 +7,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from envs.actions import ACTION_NAMES
 from envs.experts import TURN_THRESHOLD, CellPolicy
 from envs.layout import parse_layout
 from envs.maze import Maze
@@ -31,7 +32,14 @@ def test_mirror_half_flips_views_and_swaps_turns():
     flipped = (batch["pixels"] != pixels).flatten(1).any(1)
     assert 80 < int(flipped.sum()) < 176  # about half
     assert torch.equal(batch["pixels"][flipped], pixels[flipped].flip(2))
-    assert torch.equal(batch["expert_action"][flipped], MIRRORED_ACTION[labels[flipped]])
+    # the mirror image of each action, by name: forward and reverse stay, the turns swap
+    index = ACTION_NAMES.index
+    image = {index("forward"): index("forward"), index("reverse"): index("reverse"),
+             index("turn left"): index("turn right"), index("turn right"): index("turn left")}
+    assert set(labels[flipped].tolist()) == set(image)  # every action mirrored at least once
+    expected = torch.tensor([image[a] for a in labels[flipped].tolist()])
+    assert torch.equal(batch["expert_action"][flipped], expected)
+    assert torch.equal(MIRRORED_ACTION, torch.tensor([image[a] for a in range(len(image))]))
     assert torch.equal(batch["pixels"][~flipped], pixels[~flipped])
     assert torch.equal(batch["expert_action"][~flipped], labels[~flipped])
 
