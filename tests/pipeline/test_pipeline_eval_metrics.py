@@ -134,16 +134,32 @@ def test_course_layouts_with_a_real_network_are_in_range_and_repeatable():
     weights = factory().state_dict()
     static = world(suite="course-train", time_limit=4.0)
     first = evaluate(static, factory, weights, layouts=[0, 2])
-    assert first == evaluate(static, factory, weights, layouts=[0, 2])
+    repeated, plain = driven(static, factory, weights, layouts=[0, 2])
+    assert first == repeated
     assert first["episodes"] == 2.0
     for key in ("success", "accuracy", "spl", "death_rate", "success_lo", "success_hi"):
         assert 0.0 <= first[key] <= 1.0, key
     assert first["distance"] > 0 and 1 <= first["episode_length"] <= 40
     random = world(suite="course-train", textures="random", time_limit=4.0)
-    result = evaluate(random, factory, weights, layouts=[0, 2])
+    result, drawn = driven(random, factory, weights, layouts=[0, 2])
     over_successes = ("path_ratio", "success_length")  # NaN when no episode succeeded
     assert all(math.isfinite(v) for k, v in result.items()
                if k not in over_successes or result["successes"])
+    # the evaluation world wears the textures asked for: the first view of each episode (the
+    # same spawn, the same pose) differs from the static world's, and is the same again
+    # under the same seed, as are the metrics
+    assert len(drawn) == len(plain) == 2
+    assert all(not torch.equal(a, b) for a, b in zip(drawn, plain)), "random textures = static"
+    again, redrawn = driven(random, factory, weights, layouts=[0, 2])
+    assert again == result and all(torch.equal(a, b) for a, b in zip(redrawn, drawn))
+
+
+def driven(env_factory, policy_factory, weights, **spec):
+    """The metrics of :func:`evaluate` and the first view of each episode."""
+    session = EvalSession(EvalSpec(env_factory, policy_factory, **spec))
+    rollouts = [rollout for _, _, rollout in session.rollouts(weights)]
+    views = [rollout["pixels"][0] for rollout in rollouts]
+    return summarise([episode_from_rollout(r) for r in rollouts]), views
 
 
 class _FiveWay(nn.Module):
