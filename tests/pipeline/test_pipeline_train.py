@@ -20,6 +20,7 @@ from pipeline.__main__ import main
 from pipeline.eval.agent import load_agent
 from pipeline.config.algorithms import ALL, DQN, IMITATION, WIRE
 from pipeline.config.resolve import make_config
+from pipeline.reporting.seeds import wilson_interval
 from pipeline.runs.files import read_metrics
 from pipeline.runs.rundir import RunDir
 from pipeline.loops.train import train
@@ -32,6 +33,33 @@ def trainable(state: dict, network) -> dict:
     """The trainable parameters of ``network`` in a state dict (batch-norm buffers left out)."""
     names = {n for n, p in network.named_parameters() if p.requires_grad}
     return {k: v for k, v in state.items() if k in names}
+
+
+def same_state(a, b) -> bool:
+    """``a`` and ``b`` (state dicts, nested dicts and lists of tensors and plain data) are equal:
+    the same keys, tensors of the same values."""
+    if torch.is_tensor(a) or torch.is_tensor(b):
+        return torch.is_tensor(a) and torch.is_tensor(b) and torch.equal(a, b)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return set(a) == set(b) and all(same_state(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(same_state(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def interval_of_its_counts(metrics: dict) -> None:
+    """``success`` and its interval are those of the row's own counts (the Wilson interval)."""
+    k, n = int(metrics["successes"]), int(metrics["episodes"])
+    assert n >= 1 and metrics["successes"] == k and metrics["success"] == pytest.approx(k / n)
+    assert (metrics["success_lo"], metrics["success_hi"]) == pytest.approx(wilson_interval(k, n))
+
+
+def policy_file_holds(run, weights: dict) -> None:
+    """``policy.pt`` holds ``weights`` (the trained network of ``last.pt``), every tensor."""
+    payload = torch.load(run.policy_path, weights_only=True)
+    assert set(payload["state_dict"]) == set(weights)
+    assert all(torch.equal(payload["state_dict"][k], v) for k, v in weights.items()), \
+        "policy.pt does not hold the trained weights of checkpoints/last.pt"
 
 
 @pytest.mark.parametrize("algo", ALL)
@@ -55,7 +83,8 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     assert (losses and all(math.isfinite(v) for v in losses)) or algo in UNTRAINED
     if algo in UNTRAINED:
         assert first["frames"] >= 64
-    assert first["success_lo"] <= first["success"] <= first["success_hi"]
+    interval_of_its_counts(first)
+    policy_file_holds(run, saved["policy"])
     for name in ("config.json", "metrics.csv", "policy.pt", "figures"):
         assert (run.path / name).exists(), name
     assert list((run.path / "videos").glob("*.mp4"))
@@ -77,6 +106,10 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     again = torch.load(run.checkpoint_path, weights_only=True)
     assert all(torch.equal(again["policy"][k], v) for k, v in saved["policy"].items())
     assert again["counters"]["learner_updates"] == updates
+    # and the optimiser's moments and step counts: a fresh one would hold none of them
+    assert same_state(again["optimiser"], saved["optimiser"]), "the resume lost the optimiser"
+    assert bool(saved["optimiser"]["state"]) != (algo in UNTRAINED)
+    policy_file_holds(run, again["policy"])
     if algo == "wire-dqn-ef":
         assert fenet.stat().st_mtime_ns == trained_at, "the resumed run trained a new FENet"
     evaluations = [0, 1]
@@ -85,6 +118,7 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
         assert second["learner_updates"] == UPDATES + 4
         assert second["wall_seconds"] >= first["wall_seconds"]
         evaluations.append(2)
+        policy_file_holds(run, torch.load(run.checkpoint_path, weights_only=True)["policy"])
         if algo in DQN:  # the replay was reopened and grew; each frame stored once
             assert second["replay_size"] > first["replay_size"]
             assert second["replay_bytes_per_transition"] <= 1.3 * second["frame_bytes"]
@@ -95,7 +129,7 @@ def test_algo_trains_evaluates_resumes_and_drives_from_its_run(tmp_path, algo, c
     table = tmp_path / "episodes.csv"
     assert main(["eval", f"RUN={run.path}", "episodes=1", f"episodes_csv={table}", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["success_lo"] <= report["success"] <= report["success_hi"]
+    interval_of_its_counts(report)
     rows = read_metrics(table)  # one row per episode, adding up to the summary
     assert len(rows["success"]) == report["episodes"] and rows["success"].sum() == report["successes"]
     assert (run.path / "config.json").read_text() == config_text  # never rewritten
