@@ -184,7 +184,10 @@ def test_killed_run_resumes_with_its_dataset(tmp_path):
         assert workers, "the agent nodes should be running"
         os.kill(proc.pid, signal.SIGKILL)  # the main process only, as a user would
         proc.wait()
-        deadline = time.monotonic() + 10
+        # wait for their exit (the parent-death signal, or a watcher polling every 0.5 s):
+        # no deadline is asserted, the bound only ends the wait for a worker that never exits
+        # (60 s: a loaded 2-core machine outside the serial phase delays an exit by seconds)
+        deadline = time.monotonic() + 60
         while any(_alive(pid) for pid in workers) and time.monotonic() < deadline:
             time.sleep(0.2)
         left = {pid: _cmdline(pid).replace("\0", " ")[:120] for pid in workers if _alive(pid)}
