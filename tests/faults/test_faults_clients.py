@@ -22,6 +22,7 @@ from torchrl.envs import GymEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
 import envs
+from envs.actions import FORWARD, TURN_LEFT
 from envs.gym_env import PRIVILEGED
 
 TINY = {"image_size": (16, 32)}
@@ -105,6 +106,18 @@ def test_make_vec_sync(env_id):
     obs, reward, *_, info = vec.step(info["expert_action"])
     assert set(obs) == SEEN and obs["pixels"].shape == (2, 16, 32, 3)
     assert info["position"].shape == (2, 2) and reward.shape == (2,)
+    # each sub-env acts on its own action: forward and a left turn from the same reset lead
+    # to different poses and frames (forward keeps the heading, the turn changes it)
+    after = {}
+    for actions in ((FORWARD, TURN_LEFT), (TURN_LEFT, FORWARD)):
+        vec.reset(seed=0)
+        obs, *_, info = vec.step(np.array(actions))
+        for i, action in enumerate(actions):
+            after[i, action] = (info["heading"][i], obs["pixels"][i])
+    for i in range(2):
+        (kept, ahead), (turned, aside) = after[i, FORWARD], after[i, TURN_LEFT]
+        assert not np.array_equal(kept, turned), f"sub-env {i}: a turn kept the heading"
+        assert not np.array_equal(ahead, aside), f"sub-env {i}: forward and a turn look alike"
     vec.close()
 
 
@@ -161,8 +174,20 @@ def test_torchrl_gymenv_by_id(env_id):
 
 PARALLEL = """
 import json, time
+import torch
 from torchrl.envs import GymEnv, ParallelEnv
 import envs  # registers the ids here and in the spawned workers, which import this file
+from envs.actions import FORWARD, TURN_LEFT
+
+
+def frames_after(env, actions):
+    # the frame each worker sees after one step of its action, from the same seeded reset
+    env.set_seed(0)
+    td = env.reset()
+    td["action"] = torch.nn.functional.one_hot(torch.tensor(actions), 4).to(
+        env.full_action_spec["action"].dtype)
+    return env.step(td)["next", "pixels"]
+
 
 WORLDS = {worlds}
 
@@ -174,8 +199,13 @@ if __name__ == "__main__":
         begin = time.perf_counter()
         env = ParallelEnv(2, lambda: GymEnv(env_id, **options), mp_start_method=start)
         rollout = env.rollout(3)
-        out[env_id] = {{"seconds": time.perf_counter() - begin,
-                       "shape": list(rollout["next", "pixels"].shape)}}
+        seconds = time.perf_counter() - begin
+        one = frames_after(env, [FORWARD, TURN_LEFT])
+        other = frames_after(env, [TURN_LEFT, FORWARD])
+        again = frames_after(env, [FORWARD, TURN_LEFT])
+        out[env_id] = {{"seconds": seconds, "shape": list(rollout["next", "pixels"].shape),
+                       "repeat": torch.equal(one, again),
+                       "differ": [not torch.equal(one[i], other[i]) for i in range(2)]}}
         env.close()
     print(json.dumps(out))
 """
@@ -185,6 +215,9 @@ def test_torchrl_parallel_env_by_id_spawn_and_fork(tmp_path):
     result = run_script(tmp_path, PARALLEL.format(worlds=WORLDS), 150)
     for env_id in WORLDS:
         assert result[env_id]["shape"] == [2, 3, 16, 32, 3], result
+        # every worker acts on its own action: forward and a left turn from the same seeded
+        # reset show different frames (the same actions again, the same frames)
+        assert result[env_id]["repeat"] and result[env_id]["differ"] == [True, True], result
 
 
 @pytest.mark.parametrize("env_id", WORLDS)
