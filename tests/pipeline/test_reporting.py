@@ -246,5 +246,41 @@ def test_log_video_takes_a_file_and_survives_a_bad_one(tmp_path):
     logger.close()
 
 
+WITHOUT_BACKENDS = """
+import json, sys, tempfile
+
+BLOCKED = ("tensorboard", "wandb", "mlflow")
+# as if none were installed: importing one raises ModuleNotFoundError, find_spec gives None
+sys.modules.update(dict.fromkeys(BLOCKED))
+from pipeline.reporting import loggers
+
+out = {"imported": sorted(name for name, module in sys.modules.items()
+                          if name.split(".")[0] in BLOCKED and module is not None),
+       "available": {kind: loggers.logger_available(kind) for kind in loggers.LOGGERS}}
+with tempfile.TemporaryDirectory() as folder:
+    for kind in BLOCKED:
+        try:
+            loggers.make_logger(kind, folder)
+        except loggers.LoggerUnavailable as err:
+            out[kind] = str(err)
+    loggers.close_logger(loggers.make_logger("csv", folder))
+print(json.dumps(out))
+"""
+
+
 def test_loggers_module_imports_without_optional_backends():
-    assert loggers.REQUIRES["csv"] == ()
+    """With tensorboard, wandb and mlflow unimportable (a fresh interpreter), the module imports,
+    csv still logs, and each of the others is refused with the pip command that installs it."""
+    import json
+    import subprocess
+
+    done = subprocess.run([sys.executable, "-c", WITHOUT_BACKENDS], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    assert out["imported"] == []
+    assert out["available"] == {"csv": True, "tensorboard": False, "wandb": False,
+                                "mlflow": False}
+    for kind in ("tensorboard", "wandb", "mlflow"):
+        assert f"logger {kind!r} needs {kind}, which is not installed" in out[kind], out
+        assert f"pip install {kind}" in out[kind], out
