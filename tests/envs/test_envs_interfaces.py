@@ -114,17 +114,22 @@ def test_same_seed_same_layouts_textures_and_frames_across_processes():
 
 
 BACKEND = "import os, envs; print(os.environ['MUJOCO_GL'])"
+PLATFORM = "import os, envs; print(os.environ['MUJOCO_GL'], os.environ.get('PYOPENGL_PLATFORM'))"
 
 
-def backend(extra):
+def backend(extra, code=BACKEND):
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
-    return subprocess.run([sys.executable, "-c", BACKEND], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env={**env, **extra})
 
 
 def test_gl_backend_defaults_to_egl_and_honours_the_user():
-    assert backend({}).stdout.strip() == "egl"
-    assert backend({"MUJOCO_GL": "egl"}).stdout.strip() == "egl"
+    assert backend({}, PLATFORM).stdout.split() == ["egl", "egl"]
+    assert backend({"MUJOCO_GL": " EGL "}, PLATFORM).stdout.split() == ["egl", "egl"]
+    # a backend other than the default (nothing renders on import, so no display is needed):
+    # kept, in dm_control's spelling, and PyOpenGL's platform left to it
+    result = backend({"MUJOCO_GL": "GLFW"}, PLATFORM)
+    assert result.stdout.split() == ["glfw", "None"], result.stderr[-2000:]
 
 
 def test_gl_backend_without_its_library_gets_a_one_line_fix():
