@@ -113,26 +113,38 @@ def test_with_restart_a_killed_or_hung_node_is_replaced_and_no_finished_run_is_l
 
 
 @pytest.mark.serial
-def test_dqn_trains_on_ray_nodes_with_their_weights_and_lag(tmp_path, local_ray):
+def test_dqn_trains_on_ray_nodes_with_their_weights_and_lag(tmp_path, local_ray, monkeypatch):
+    from collectors.ray_rl_nodes import RayRLNodes
     from pipeline.loops.train import train
     from pipeline.runs.rundir import RunDir
+
+    stamped, lag = [], RayRLNodes.lag  # per batch: its newest stamp, the learner's pushes
+
+    def recorded(self, batch):
+        stamped.append((int(batch.get("policy_version").max()), self.policy_version))
+        return lag(self, batch)
+
+    monkeypatch.setattr(RayRLNodes, "lag", recorded)
 
     cfg = make_config("dqn", {
         "nodes.backend": "ray", "nodes": "2", "image_size": "24,32", "frames_per_batch": "16",
         "time_limit": "3", "eval.episodes": "2", "replay.capacity": "2000",
-        "replay.min_size": "32", "batch_size": "16", "learner_updates": "20", "minutes": "0",
+        "replay.min_size": "32", "batch_size": "16", "learner_updates": "30", "minutes": "0",
         "eval.every_minutes": "10", "eval.layouts": "1", "log.progress": "false",
         "log.every_updates": "5", "runs_dir": str(tmp_path), "run_name": "dqn-ray"})
     from pipeline.runs.files import read_metrics
 
     run = RunDir.create(cfg)
     row = train(run)
-    assert row["learner_updates"] == 20 and row["weight_pushes"] > 0
+    assert row["learner_updates"] == 30 and row["weight_pushes"] > 0
     lags = read_metrics(run.metrics_csv)["policy_lag_max"]
     lags = lags[np.isfinite(lags)]
     # every step carries the push count of the weights that acted: never newer than the
     # learner's, and the nodes acted with pushed weights (else the lag would grow unbounded)
     assert lags.size and (lags >= 0).all() and lags.min() < row["weight_pushes"]
+    # pushed weights reached the nodes: a batch was stamped with a push after the first
+    assert stamped and all(0 <= mine <= pushed for mine, pushed in stamped), stamped
+    assert 0 < max(mine for mine, _ in stamped) <= row["weight_pushes"], stamped
 
 
 @pytest.mark.serial
