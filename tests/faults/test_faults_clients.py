@@ -86,6 +86,7 @@ def check_vector(result: dict, worlds) -> None:
         assert len(got["labels"]) == 2 and all(0 <= a < 4 for a in got["labels"])
 
 
+@pytest.mark.serial  # workers ready within 10 s: a deadline, which holds on a free machine only
 def test_make_vec_forks_after_an_env_rendered_in_the_main_process(tmp_path):
     # One llvmpipe rasteriser thread in the parent: the set-up that hung forked workers.
     result = run_script(tmp_path, VECTOR.format(worlds=WORLDS), 90, "fork", LP_NUM_THREADS="1")
