@@ -15,7 +15,8 @@ from ray import cluster_utils
 
 
 @pytest.fixture
-def two_raylets():
+def two_raylets(ray_temp_dir):
+    """Two raylets on this machine, their files under ``ray_temp_dir`` (not /tmp/ray)."""
     if ray.is_initialized():
         ray.shutdown()
     # the head (the learner's machine) offers no CPU to actors, the second raylet two; the

@@ -21,7 +21,8 @@ from tests.helpers.tiny_ray import TINY, imitation_nodes, newest_version
 
 
 @pytest.fixture(scope="module")
-def local_ray():
+def local_ray(ray_temp_dir):
+    """The tests' Ray, its files under ``ray_temp_dir`` (not /tmp/ray)."""
     from collectors.ray_nodes import connect
 
     started = connect("local")
