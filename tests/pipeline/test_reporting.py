@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from envs import parse_layout
-from pipeline.reporting import loggers
 from pipeline.reporting.loggers import (LOGGERS, LoggerUnavailable, flatten, log_hparams,
                                         log_scalars, log_video, logger_available, make_logger,
                                         torchrl_video)
