@@ -101,10 +101,13 @@ def test_crafted_buffer_state_files_are_never_unpickled(tmp_path):
     assert not marker.exists()
 
 
-def take_the_lock_and_die(dataset, taken, hold: float) -> None:
+def take_the_lock_and_die(dataset, taken, release, last_alive) -> None:
+    """Hold the lock until ``release`` is set, stamp ``last_alive`` (the system-wide monotonic
+    clock), then die holding it."""
     dataset.read_write_lock.__enter__()
     taken.set()
-    time.sleep(hold)
+    release.wait(60)
+    last_alive.value = time.monotonic()
     os.kill(os.getpid(), signal.SIGKILL)
 
 
@@ -112,17 +115,30 @@ def test_a_learner_sampling_outlives_a_process_that_dies_holding_the_lock(tmp_pa
     dataset = make_dataset(tmp_path, SIZE, capacity=50)
     dataset.extend(marked_run(0, 10))
     spawn = multiprocessing.get_context("spawn")  # as the agent nodes start
-    taken = spawn.Event()
-    holder = spawn.Process(target=take_the_lock_and_die, args=(dataset, taken, 1.0))
+    taken, release, last_alive = spawn.Event(), spawn.Event(), spawn.Value("d", 0.0)
+    holder = spawn.Process(target=take_the_lock_and_die,
+                           args=(dataset, taken, release, last_alive))
     holder.start()
     assert taken.wait(60)
-    samples = []
-    learner = threading.Thread(target=lambda: samples.append(dataset.sample(2)), daemon=True)
-    learner.start()  # blocks while the holder lives
-    learner.join(15)
-    holder.join(5)
+    calling, samples, returned = threading.Event(), [], []
+
+    def learn():
+        calling.set()
+        samples.append(dataset.sample(2))
+        returned.append(time.monotonic())
+
+    learner = threading.Thread(target=learn, daemon=True)
+    learner.start()
+    assert calling.wait(15)
+    learner.join(1.0)  # a sample of 2 rows takes milliseconds when nothing holds the lock
+    assert learner.is_alive() and not samples, "the learner sampled while the holder held the lock"
+    assert holder.is_alive()
+    release.set()  # the holder dies holding the lock
+    holder.join(15)
     assert holder.exitcode == -signal.SIGKILL
+    learner.join(15)
     assert not learner.is_alive() and complete(samples[0]).all()  # not blocked forever
+    assert returned[0] > last_alive.value > 0  # it returned once the holder had died
 
 
 def write_then_die(dataset, rows: TensorDict, written: int) -> None:
