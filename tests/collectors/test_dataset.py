@@ -121,23 +121,35 @@ def test_bad_input_is_refused_with_the_fix(tmp_path):
 
 
 class SlowKeepAll(KeepAll):
-    """A write filter that takes its time, to hold a write in flight."""
+    """A write filter that, once ``armed``, holds its write in flight: it sets ``inside`` (it
+    runs inside ``extend``, the dataset lock held), waits until the test is calling
+    ``sample``, then takes its time."""
+
+    def __init__(self):
+        super().__init__()
+        self.armed, self.inside, self.sampling = False, threading.Event(), threading.Event()
 
     def keep_mask(self, tensordict):
-        time.sleep(0.5)
+        if self.armed:
+            self.inside.set()
+            self.sampling.wait(30)
+            time.sleep(0.2)  # the sample is blocked on the lock meanwhile
         return super().keep_mask(tensordict)
 
 
 def test_a_sample_waits_for_the_write_in_flight(tmp_path):
-    buffer = make_dataset(tmp_path, SIZE, write_filter=SlowKeepAll(), capacity=100)
+    slow = SlowKeepAll()
+    buffer = make_dataset(tmp_path, SIZE, write_filter=slow, capacity=100)
     old = rollout_rows(10)
     old["pixels"].zero_()
     buffer.extend(old)
     new = rollout_rows(10, seed=1)
     new["pixels"].fill_(255)
+    slow.armed = True
     writer = threading.Thread(target=buffer.extend, args=(new,))
     writer.start()
-    time.sleep(0.1)  # the writer is inside extend (in its filter)
+    assert slow.inside.wait(30)  # the writer is inside extend (in its filter)
+    slow.sampling.set()
     sample = buffer.sample(1000)
     writer.join()
     assert len(buffer) == 20
