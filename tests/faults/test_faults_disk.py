@@ -1,7 +1,13 @@
 """Fail-safe disk use: the free-space check before a run, a disk that fills up mid-run
-(ENOSPC on a real, small tmpfs), and a resume once space is freed."""
+(ENOSPC on a real, small tmpfs), and a resume once space is freed.
+
+The tmpfs needs root, as in CI and the project's container: where it cannot be mounted, the
+tests that use it fail with the reason. On a machine without root, set ``MINDAGGER_NO_TMPFS=1``
+to skip them instead; pytest's summary counts them and names the reason (``-ra``).
+"""
 
 import gc
+import os
 import subprocess
 import sys
 import time
@@ -18,15 +24,26 @@ from pipeline.runs.rundir import release_lock
 from pipeline.runs.safety import stops_on_full_disk
 
 
+NO_TMPFS = "MINDAGGER_NO_TMPFS"
+
+
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 96 MiB tmpfs (root only), unmounted afterwards."""
+    """A 96 MiB tmpfs, unmounted afterwards; fails where it cannot be mounted (root only),
+    skips with MINDAGGER_NO_TMPFS=1 (the module docstring)."""
+    if os.environ.get(NO_TMPFS) == "1":
+        pytest.skip(f"{NO_TMPFS}=1: the tests on a small tmpfs (a full disk) are opted out")
     mount = tmp_path / "disk"
     mount.mkdir()
-    result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96m", "tmpfs", str(mount)],
-                            capture_output=True, text=True)
-    if result.returncode:
-        pytest.skip(f"cannot mount a tmpfs here ({result.stderr.strip()}): needs root")
+    try:
+        result = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=96m", "tmpfs", str(mount)],
+                                capture_output=True, text=True)
+        reason = result.stderr.strip() or f"mount exited with {result.returncode}"
+    except OSError as err:  # no mount command
+        result, reason = None, str(err)
+    if result is None or result.returncode:
+        pytest.fail(f"cannot mount a tmpfs at {mount} ({reason}): this test needs root; on a "
+                    f"machine without it, set {NO_TMPFS}=1 to skip it", pytrace=False)
     try:
         yield mount
     finally:
