@@ -16,7 +16,7 @@ from tensordict import TensorDict
 
 from collectors import KeepAll, make_dataset, save_dataset
 from collectors.frame_replay import FrameReplay
-from collectors.store import DatasetStateError
+from collectors.store import WRITES, DatasetStateError
 
 SIZE = (16, 32)
 FORK = multiprocessing.get_context("fork")  # writers that start in ms (a node is spawned)
@@ -240,15 +240,27 @@ def check_after_kill(dataset, reported: list[tuple[int, int]]) -> int:
 
 
 def test_kill_9_at_random_moments_keeps_every_reported_run_and_only_whole_rows(tmp_path):
-    """Item 9: a writer killed at 12 random moments (mid-write included), the learner sampling
-    meanwhile; after each, a resume from disk keeps every run the writer had reported."""
+    """Item 9: a writer killed at random moments, the learner sampling meanwhile; after each, a
+    resume from disk keeps every run the writer had reported. It kills 12 times at least and
+    goes on until a kill landed inside a write with its rows in flight (the ledger, shared with
+    the writer, still names it, its cursor ahead of the committed one) and the ring of 400 rows
+    has wrapped (``writes`` past it), however few runs a loaded machine writes per window:
+    at most 100 kills or 150 s (half the tests' timeout; 12 kills take ~8 s)."""
+    capacity, path = 400, tmp_path / "dataset" / "state.json"
     rng, report, first = random.Random(13), tmp_path / "runs.txt", 0
-    make_dataset(tmp_path, SIZE, capacity=400).extend(marked_run(first, 5))
+    make_dataset(tmp_path, SIZE, capacity=capacity).extend(marked_run(first, 5))
     report.write_text(f"{first} 5\n")
-    for _ in range(12):
-        dataset = make_dataset(tmp_path, SIZE, capacity=400)  # RESUME= from what is on disk
+    kills, in_write, rows_in_flight, bound = 0, 0, 0, time.monotonic() + 150
+    while True:
+        dataset = make_dataset(tmp_path, SIZE, capacity=capacity)  # RESUME= from what is on disk
         first = check_after_kill(dataset, [tuple(map(int, line.split()))
                                            for line in report.read_text().split("\n") if line])
+        writes = json.loads(path.read_text())["writes"]
+        if kills >= 12 and rows_in_flight >= 1 and writes > capacity:
+            break
+        assert kills < 100 and time.monotonic() < bound, (
+            f"{kills} kills: {in_write} inside a write, {rows_in_flight} with its rows in "
+            f"flight; {writes} rows written to a ring of {capacity}")
         writer = FORK.Process(target=write_runs_forever, args=(dataset, report, first))
         writer.start()
         deadline = time.monotonic() + rng.uniform(0.1, 0.5)
@@ -256,6 +268,9 @@ def test_kill_9_at_random_moments_keeps_every_reported_run_and_only_whole_rows(t
             assert complete(dataset.sample(64)).all()  # the learner, while the node writes
         os.kill(writer.pid, signal.SIGKILL)
         writer.join()
+        kills += 1
+        ledger = dataset.ledger  # shared memory: what the writer left (nothing took the lock)
+        if int(ledger.writer[0]) == writer.pid:  # killed inside extend, holding the lock
+            in_write += 1
+            rows_in_flight += int(ledger.live[WRITES]) != int(ledger.row[WRITES])
         assert complete(dataset.sample(256)).all()
-    lines = report.read_text().split()
-    assert len(lines) // 2 > 30  # runs were written (and the ring of 400 wrapped)
