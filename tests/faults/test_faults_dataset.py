@@ -16,7 +16,7 @@ from tensordict import TensorDict
 
 from collectors import KeepAll, make_dataset, save_dataset
 from collectors.frame_replay import FrameReplay
-from collectors.store import DatasetStateError
+from collectors.store import WRITES, DatasetStateError
 
 SIZE = (16, 32)
 FORK = multiprocessing.get_context("fork")  # writers that start in ms (a node is spawned)
@@ -101,10 +101,13 @@ def test_crafted_buffer_state_files_are_never_unpickled(tmp_path):
     assert not marker.exists()
 
 
-def take_the_lock_and_die(dataset, taken, hold: float) -> None:
+def take_the_lock_and_die(dataset, taken, release, last_alive) -> None:
+    """Hold the lock until ``release`` is set, stamp ``last_alive`` (the system-wide monotonic
+    clock), then die holding it."""
     dataset.read_write_lock.__enter__()
     taken.set()
-    time.sleep(hold)
+    release.wait(60)
+    last_alive.value = time.monotonic()
     os.kill(os.getpid(), signal.SIGKILL)
 
 
@@ -112,17 +115,30 @@ def test_a_learner_sampling_outlives_a_process_that_dies_holding_the_lock(tmp_pa
     dataset = make_dataset(tmp_path, SIZE, capacity=50)
     dataset.extend(marked_run(0, 10))
     spawn = multiprocessing.get_context("spawn")  # as the agent nodes start
-    taken = spawn.Event()
-    holder = spawn.Process(target=take_the_lock_and_die, args=(dataset, taken, 1.0))
+    taken, release, last_alive = spawn.Event(), spawn.Event(), spawn.Value("d", 0.0)
+    holder = spawn.Process(target=take_the_lock_and_die,
+                           args=(dataset, taken, release, last_alive))
     holder.start()
     assert taken.wait(60)
-    samples = []
-    learner = threading.Thread(target=lambda: samples.append(dataset.sample(2)), daemon=True)
-    learner.start()  # blocks while the holder lives
-    learner.join(15)
-    holder.join(5)
+    calling, samples, returned = threading.Event(), [], []
+
+    def learn():
+        calling.set()
+        samples.append(dataset.sample(2))
+        returned.append(time.monotonic())
+
+    learner = threading.Thread(target=learn, daemon=True)
+    learner.start()
+    assert calling.wait(15)
+    learner.join(1.0)  # a sample of 2 rows takes milliseconds when nothing holds the lock
+    assert learner.is_alive() and not samples, "the learner sampled while the holder held the lock"
+    assert holder.is_alive()
+    release.set()  # the holder dies holding the lock
+    holder.join(15)
     assert holder.exitcode == -signal.SIGKILL
+    learner.join(15)
     assert not learner.is_alive() and complete(samples[0]).all()  # not blocked forever
+    assert returned[0] > last_alive.value > 0  # it returned once the holder had died
 
 
 def write_then_die(dataset, rows: TensorDict, written: int) -> None:
@@ -224,15 +240,27 @@ def check_after_kill(dataset, reported: list[tuple[int, int]]) -> int:
 
 
 def test_kill_9_at_random_moments_keeps_every_reported_run_and_only_whole_rows(tmp_path):
-    """Item 9: a writer killed at 12 random moments (mid-write included), the learner sampling
-    meanwhile; after each, a resume from disk keeps every run the writer had reported."""
+    """Item 9: a writer killed at random moments, the learner sampling meanwhile; after each, a
+    resume from disk keeps every run the writer had reported. It kills 12 times at least and
+    goes on until a kill landed inside a write with its rows in flight (the ledger, shared with
+    the writer, still names it, its cursor ahead of the committed one) and the ring of 400 rows
+    has wrapped (``writes`` past it), however few runs a loaded machine writes per window:
+    at most 100 kills or 150 s (half the tests' timeout; 12 kills take ~8 s)."""
+    capacity, path = 400, tmp_path / "dataset" / "state.json"
     rng, report, first = random.Random(13), tmp_path / "runs.txt", 0
-    make_dataset(tmp_path, SIZE, capacity=400).extend(marked_run(first, 5))
+    make_dataset(tmp_path, SIZE, capacity=capacity).extend(marked_run(first, 5))
     report.write_text(f"{first} 5\n")
-    for _ in range(12):
-        dataset = make_dataset(tmp_path, SIZE, capacity=400)  # RESUME= from what is on disk
+    kills, in_write, rows_in_flight, bound = 0, 0, 0, time.monotonic() + 150
+    while True:
+        dataset = make_dataset(tmp_path, SIZE, capacity=capacity)  # RESUME= from what is on disk
         first = check_after_kill(dataset, [tuple(map(int, line.split()))
                                            for line in report.read_text().split("\n") if line])
+        writes = json.loads(path.read_text())["writes"]
+        if kills >= 12 and rows_in_flight >= 1 and writes > capacity:
+            break
+        assert kills < 100 and time.monotonic() < bound, (
+            f"{kills} kills: {in_write} inside a write, {rows_in_flight} with its rows in "
+            f"flight; {writes} rows written to a ring of {capacity}")
         writer = FORK.Process(target=write_runs_forever, args=(dataset, report, first))
         writer.start()
         deadline = time.monotonic() + rng.uniform(0.1, 0.5)
@@ -240,6 +268,9 @@ def test_kill_9_at_random_moments_keeps_every_reported_run_and_only_whole_rows(t
             assert complete(dataset.sample(64)).all()  # the learner, while the node writes
         os.kill(writer.pid, signal.SIGKILL)
         writer.join()
+        kills += 1
+        ledger = dataset.ledger  # shared memory: what the writer left (nothing took the lock)
+        if int(ledger.writer[0]) == writer.pid:  # killed inside extend, holding the lock
+            in_write += 1
+            rows_in_flight += int(ledger.live[WRITES]) != int(ledger.row[WRITES])
         assert complete(dataset.sample(256)).all()
-    lines = report.read_text().split()
-    assert len(lines) // 2 > 30  # runs were written (and the ring of 400 wrapped)
