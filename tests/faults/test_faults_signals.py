@@ -84,7 +84,8 @@ def _resumes(run: Path, updates: int, *extra: str) -> dict:
     return before
 
 
-@pytest.mark.parametrize("algo,how", [("mindagger", "group-SIGINT"), ("ppo", "trainer-SIGTERM")])
+@pytest.mark.parametrize("how", ["group-SIGINT", "trainer-SIGTERM"])
+@pytest.mark.parametrize("algo", ["mindagger", "ppo"])  # the imitation and the RL family
 def test_a_signal_stops_a_run_in_seconds_and_it_resumes_where_it_stopped(tmp_path, algo, how):
     process = _start(tmp_path, algo, algo)
     run = tmp_path / algo
@@ -138,8 +139,8 @@ def test_an_evaluation_stops_at_the_first_ctrl_c_and_writes_nothing(tmp_path):
     shutil.copytree(Path(__file__).resolve().parents[1] / "fixtures" / "run-0.1.0-mindagger", run)
     table = tmp_path / "episodes.csv"
     process = _command(tmp_path, "pipeline", "eval", f"RUN={run}", "suite=course-test-100",
-                       "episodes=3", "video=false", f"episodes_csv={table}")
-    time.sleep(8.0)  # started and driving (300 episodes to go)
+                       "layouts=100", "episodes=5", "video=false", f"episodes_csv={table}")
+    time.sleep(8.0)  # started and driving (500 episodes to go: minutes)
     assert process.poll() is None, process.communicate()[1][-3000:]
     rc, seconds, err = _stopped(process, lambda: os.killpg(process.pid, signal.SIGINT))
     assert rc == 130 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
