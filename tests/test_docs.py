@@ -58,12 +58,13 @@ def test_readme_table_of_algorithms_is_the_one_table():
 @pytest.mark.parametrize("name", sorted(TEXTS))
 def test_markdown_option_keys_exist(name):
     from pipeline.config import options
+    from pipeline.config.renamed import RENAMED
 
     text, known = TEXTS[name], set(options.options())
     group = "|".join(options.GROUPS)
     quoted = re.findall(r"`((?:%s)\.[a-z_]+)(?:=[^`]*)?`" % group, text)  # `eval.episodes=8`
     args = re.findall(r"[ \"]((?:%s)\.[a-z_]+)=" % group, " ".join(re.findall(r'ARGS="[^"]*"', text)))
-    renamed = {old for old, new in options.RENAMED.items() if new in text}  # "X is now Y"
+    renamed = {old for old, new in RENAMED.items() if new in text}  # "X is now Y"
     unknown = sorted(k for k in set(quoted) | set(args) if k not in known | renamed)
     assert not unknown, f"{name} names options that do not exist: {unknown}"
 

@@ -376,17 +376,6 @@ RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.lea
              "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
              "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
              "ray.num_cpus_per_node", "ray.num_gpus_learner")
-#: Options renamed since 0.1.0, old key -> new key: an override with the old key (or its bare
-#: leaf) still works until :data:`RENAMED_UNTIL` with a one-line notice on stderr, and a saved
-#: ``config.json`` that holds it reopens unchanged (:mod:`pipeline.config.resolve`); ``--help``
-#: lists the new keys only.
-RENAMED = {"target.mode": "target_net.mode", "target.interval": "target_net.interval",
-           "target.tau": "target_net.tau", "optim.optimizer": "optim.optimiser",
-           "schedule.trajectories": "schedule.beta_pass_runs",
-           **{f"wire.{leaf}": f"buzzwire.{leaf}" for leaf in (
-               "features", "fenet", "fenet_minutes", "fenet_images", "fenet_trunk", "reward",
-               "noop", "max_steps")}}
-RENAMED_UNTIL = "0.3.0"
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
 ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch"}

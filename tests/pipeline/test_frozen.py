@@ -5,7 +5,7 @@ updates, 16x32 pixels, a 400-state dataset) opening, resuming, evaluating and lo
 ``tests/fixtures/presets-0.1.0.json`` was written by 0.1.0's own ``make_config`` (every
 ``ALGO=``, and each maze imitation preset with ``world.textures=random``), before the modules
 moved; a difference here is a behaviour change, not a refactoring. Its keys are 0.1.0's: an
-option renamed since (:data:`pipeline.config.options.RENAMED`) compares under its new name.
+option renamed since (:data:`pipeline.config.renamed.RENAMED`) compares under its new name.
 """
 
 import json
@@ -17,7 +17,7 @@ import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
 from pipeline.build import networks
-from pipeline.config.options import RENAMED
+from pipeline.config.renamed import RENAMED
 from pipeline.runs.files import read_metrics
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"

@@ -8,8 +8,8 @@ from pipeline.__main__ import main
 from pipeline.config.algorithms import ALGORITHMS, ALL, markdown_table
 from pipeline.config.errors import ConfigError
 from pipeline.config.resolve import help_text, make_config, preset
-from pipeline.config.options import (EVAL_OVERRIDES, GROUPS, RENAMED, RENAMED_UNTIL, RESUMABLE,
-                                     options)
+from pipeline.config.options import EVAL_OVERRIDES, GROUPS, RESUMABLE, options
+from pipeline.config.renamed import RENAMED, RENAMED_UNTIL
 from pipeline.runs.rundir import RunDir
 
 
