@@ -276,9 +276,6 @@ def _format(result: dict) -> str:
 
 
 if __name__ == "__main__":
-    code = main()
-    if code in (130, 143):  # stopped when asked: a further Ctrl-C must not cut the exit short
-        from pipeline.runs import stop
+    from pipeline.runs import stop
 
-        stop.ignore_from_now()
-    sys.exit(code)
+    stop.exit_with(main())

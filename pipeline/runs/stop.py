@@ -77,11 +77,14 @@ def handling():
             signal.signal(s, handler)
 
 
-def ignore_from_now() -> None:
-    """A process that is exiting after a stop: SIGINT and SIGTERM ignored until it is gone (the
-    interpreter's own shutdown would otherwise die of a second Ctrl-C, not exit 130)."""
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, signal.SIG_IGN)
+def exit_with(code: int) -> None:
+    """A command's exit with ``code``; after a stop (130, 143) SIGINT and SIGTERM are ignored
+    until the process is gone (the interpreter's own shutdown would otherwise die of a second
+    Ctrl-C, not exit 130)."""
+    if code in (130, 143):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
+    sys.exit(code)
 
 
 @contextlib.contextmanager

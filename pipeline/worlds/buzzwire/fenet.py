@@ -177,7 +177,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    if code in (130, 143):
-        stop.ignore_from_now()
-    raise SystemExit(code)
+    stop.exit_with(main())
