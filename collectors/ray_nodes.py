@@ -226,9 +226,10 @@ class RayAgentNodes(RayNodeSet):
         self._refreshed = time.monotonic()
 
     def stats(self) -> dict:
-        """Local nodes' stats, and the bytes received and restarts per node."""
+        """Local nodes' stats, the bytes received, the replies (runs) taken from each node so
+        far (ahead of ``runs``, which the run counter refreshes every 0.5 s) and restarts."""
         return {**AgentNodes.stats(self), "bytes_received": self.bytes_received,
-                "restarts": list(self.restarts)}
+                "replies": list(self._runs_in), "restarts": list(self.restarts)}
 
     # -- checkpoint -----------------------------------------------------------------------
     def state_dict(self) -> dict:

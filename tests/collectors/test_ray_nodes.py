@@ -55,9 +55,10 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
         assert stats["states_kept"] <= stats["states_seen"]  # per node, MinDagger's filter ran
         assert sum(stats["states_kept"]) == len(dataset)
         assert "pixels" not in dataset[:1]["next"].keys()  # the next frame never crossed
-        # what crossed: the stored columns of the kept states, and a small reply per run
+        # what crossed: the stored columns of the kept states, and a small reply per run taken
+        # (an empty reply pickles to ~2.7 kB; the next frame would add a view per state)
         assert stats["bytes_received"] <= (len(dataset) * stored_bytes_per_state(dataset)
-                                           + 4096 * int(stats["runs"][0]))
+                                           + 4096 * int(stats["replies"][0]))
         ray.kill(nodes.collector.remote_collectors[0])
         start = time.monotonic()
         with pytest.raises(AgentNodeError, match="Agent node 0 died"):
