@@ -226,9 +226,12 @@ class NavTask:
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def reset(self) -> dict:
+    def reset(self, layout: int | None = None) -> dict:
+        """A new episode on layout ``layout`` (an index into :attr:`layouts`), else on the
+        config's fixed ``layout``, else on one drawn from the generator."""
         cfg, rng = self.config, self.rng
-        self.layout_id = cfg.layout if cfg.layout is not None else int(rng.integers(len(self.layouts)))
+        fixed = layout if layout is not None else cfg.layout
+        self.layout_id = int(fixed) if fixed is not None else int(rng.integers(len(self.layouts)))
         layout = self.layout
         maze = self.maze
         maze.load(layout, int(rng.integers(len(maze.wall_textures))),

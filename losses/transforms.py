@@ -22,6 +22,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.envs import Transform
 
+from envs.sensors import compass_reading  # noqa: F401  (what Compass writes; re-exported)
+
 
 class PrevActionReward(Transform):
     """Write ``prev_action`` / ``prev_reward`` observations (see the module docstring).
@@ -83,12 +85,6 @@ class PrevActionReward(Transform):
         )
         observation_spec[self.prev_reward_key] = Unbounded(shape=(*shape, 1), dtype=torch.float32, device=device)
         return observation_spec
-
-
-def compass_reading(heading: torch.Tensor) -> torch.Tensor:
-    """(cos, sin) of ``heading`` (radians, ``(..., 1)``): what :class:`Compass` writes."""
-    angle = heading.to(torch.float32)
-    return torch.cat([torch.cos(angle), torch.sin(angle)], dim=-1)
 
 
 class Compass(Transform):

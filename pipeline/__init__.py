@@ -8,10 +8,15 @@ Public API (imported lazily, so ``import pipeline`` stays light):
 * :func:`train` — train a :class:`RunDir` with its family's loop (:mod:`pipeline.loops.train`);
 * :func:`load_agent` — drive with a trained run (:mod:`pipeline.eval.agent`);
 * :class:`RunDir` — a run directory: create, resume, read (:mod:`pipeline.runs.rundir`);
-* :func:`evaluate_run` — a trained run evaluated again from its files (:mod:`pipeline.eval.trained`).
+* :func:`evaluate_run` — a trained run evaluated again from its files (:mod:`pipeline.eval.trained`);
+* :func:`evaluate` — any policy (a callable, a Stable-Baselines3 model, an ``imitation`` policy,
+  a run directory) scored on a preset's held-out world as ``pipeline eval`` scores a run
+  (:mod:`pipeline.interop.scoring`);
+* :func:`make_env` — an algorithm's training world as a TorchRL env, as one agent node drives it
+  (:mod:`pipeline.interop.presets`; the Gymnasium ids take ``algo=`` for the same world).
 
-The stages live in sub-packages (``config``, ``build``, ``runs``, ``eval``, ``loops``,
-``studies``, ``worlds``, ``reporting``; docs/architecture.md). The module paths of 0.1.0
+The stages live in sub-packages (``config``, ``build``, ``runs``, ``eval``, ``interop``,
+``loops``, ``studies``, ``worlds``, ``reporting``; docs/architecture.md). The module paths of 0.1.0
 (``pipeline.rundir``, ``pipeline.evaluation``, ...) still import, with a DeprecationWarning
 naming the new path, until 0.3.0: :data:`MOVED` maps each to its new home.
 """
@@ -22,11 +27,13 @@ import importlib.util
 import sys
 import warnings
 
-__all__ = ["ALGORITHMS", "RunDir", "evaluate_run", "load_agent", "make_config", "train"]
+__all__ = ["ALGORITHMS", "RunDir", "evaluate", "evaluate_run", "load_agent", "make_config",
+           "make_env", "train"]
 
 _HOMES = {"ALGORITHMS": "pipeline.config.algorithms", "load_agent": "pipeline.eval.agent",
           "make_config": "pipeline.config.resolve", "train": "pipeline.loops.train",
-          "RunDir": "pipeline.runs.rundir", "evaluate_run": "pipeline.eval.trained"}
+          "RunDir": "pipeline.runs.rundir", "evaluate_run": "pipeline.eval.trained",
+          "evaluate": "pipeline.interop.scoring", "make_env": "pipeline.interop.presets"}
 
 #: 0.1.0 module path -> where it lives now.
 MOVED = {

@@ -112,7 +112,7 @@ def test_generic_modules_reach_a_world_only_through_the_worlds_table():
 
 
 #: pipeline's stages, each importing only those before it (docs/architecture.md).
-STAGES = ("config", "build", "runs", "reporting", "eval", "loops", "studies")
+STAGES = ("config", "build", "runs", "reporting", "eval", "interop", "loops", "studies")
 #: What a world's package may import inside pipeline (and envs, losses, collectors): the
 #: option tree, the atomic files and the stop flag, leaves of the import graph.
 WORLD_MAY_IMPORT = ("pipeline.config.", "pipeline.runs.files", "pipeline.runs.stop",

@@ -11,20 +11,22 @@ Action: ``Discrete(27)`` in seed 002's Appendix A order (26 with ``noop=False``)
 
 The Gymnasium observation holds ``pixels`` (and ``features`` with ``features_obs=True``); the
 privileged keys are in ``info`` (also in the observation with ``privileged_obs=True``). The
-TorchRL env keeps every key in its observation, like the maze env.
+TorchRL env keeps every key in its observation, like the maze env. As the maze's Gymnasium env
+(:mod:`envs.gym_common`): ``obs_keys=``, ``view_for=``, ``reset(options={"layout": i or name})``
+on a fixed suite's wires, and :meth:`BuzzWireEnv.expert_label` (the scripted expert's label).
 """
 
 from __future__ import annotations
 
 import math
 
-import gymnasium
 import numpy as np
 import torch
 from gymnasium import spaces
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
+from envs import gym_common
 from envs.buzzwire.features import FEATURE_DIM
 from envs.buzzwire.task import BuzzConfig, BuzzTask
 from envs.buzzwire.wires import TRAIN_SEEDS
@@ -38,18 +40,21 @@ def _wire_count(task: BuzzTask) -> int:
     return TRAIN_SEEDS[1] + 1 if task.training else len(task.wires)
 
 
-class BuzzWireEnv(gymnasium.Env):
+class BuzzWireEnv(gym_common.LabelledEnv):
     """The buzz wire as a Gymnasium environment.
 
     Args:
         render_mode: None or ``"rgb_array"`` (``render()``: the top-down picture).
         privileged_obs: also put :data:`PRIVILEGED` in the observation (always in ``info``).
+        obs_keys: the observation's keys (None: all it has); one key gives its plain space.
+        view_for: an outside network the view must fit (``"NatureCNN"``), else ValueError.
         **options: fields of :class:`envs.buzzwire.task.BuzzConfig`.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, render_mode: str | None = None, privileged_obs: bool = False, **options):
+    def __init__(self, render_mode: str | None = None, privileged_obs: bool = False,
+                 obs_keys=None, view_for: str | None = None, **options):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r} is unsupported; use 'rgb_array' or None")
         self.render_mode, self.privileged_obs = render_mode, bool(privileged_obs)
@@ -57,7 +62,12 @@ class BuzzWireEnv(gymnasium.Env):
         if not (self.config.pixels or self.config.features_obs or self.privileged_obs):
             raise ValueError("pixels=False leaves nothing to observe; set features_obs=True")
         self.task = BuzzTask(self.config)
-        self.observation_space = self._observation_space()
+        available = self._observation_space()
+        if "pixels" in available.spaces:
+            gym_common.check_view(available["pixels"].shape, view_for,
+                                  "render a larger view (image_size=(H, W))")
+        self.obs_keys = gym_common.observation_keys(available, obs_keys, PRIVILEGED)
+        self.observation_space = gym_common.observation_space(available, self.obs_keys)
         self.action_space = spaces.Discrete(self.task.num_actions)
 
     def _observation_space(self) -> spaces.Dict:
@@ -74,16 +84,21 @@ class BuzzWireEnv(gymnasium.Env):
                        wire_id=spaces.Discrete(_wire_count(self.task)))
         return spaces.Dict(obs)
 
-    def _split(self, full: dict, info: dict) -> tuple[dict, dict]:
+    def _split(self, full: dict, info: dict):
         info.update({key: full[key] for key in PRIVILEGED})
-        keep = set(self.observation_space.spaces)
-        return {key: value for key, value in full.items() if key in keep}, info
+        self._label = int(full["expert_action"])
+        return gym_common.observation(full, self.obs_keys), info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options and options.get("layout") is not None and self.task.training:
+            raise ValueError(f"reset(options={options!r}): suite {self.config.suite!r} draws a "
+                             "new wire every episode; choose a wire of a fixed suite (e.g. "
+                             "suite='wire-sine-50')")
+        wire = gym_common.reset_layout(options, [w.name for w in self.task.wires])
         if seed is not None:
             self.task.seed(seed)
-        full = self.task.reset()
+        full = self.task.reset(wire)
         return self._split(full, {"wire_name": self.task.wire.name})
 
     def step(self, action):

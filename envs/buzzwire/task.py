@@ -132,16 +132,19 @@ class BuzzTask:
     def seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
 
-    def _choose(self) -> tuple[int, Wire]:
+    def _choose(self, wire: int | None = None) -> tuple[int, Wire]:
         cfg = self.config
+        if wire is not None:
+            return int(wire), self.wires[int(wire)]
         if self.training:
             seed = int(self.rng.integers(TRAIN_SEEDS[0], TRAIN_SEEDS[1] + 1))
             return seed, draw(self.kind, seed)
         index = cfg.wire if cfg.wire is not None else int(self.rng.integers(len(self.wires)))
         return index, self.wires[index]
 
-    def reset(self) -> dict:
-        self.wire_id, self.wire = self._choose()
+    def reset(self, layout: int | None = None) -> dict:
+        """A new episode on wire ``layout`` of the suite (an index), else as configured."""
+        self.wire_id, self.wire = self._choose(layout)
         self.curve = self.wire.curve()
         margin = min(self.config.margin, self.curve.length / 4)
         self.finish_s = self.curve.length - margin

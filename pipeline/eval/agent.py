@@ -111,7 +111,7 @@ def _compass(obs) -> torch.Tensor:
                          "observation has neither 'compass' nor 'heading': pass the heading "
                          "too, e.g. agent.act({**obs, 'heading': info['heading']}) with the "
                          "Gymnasium env (or make it with privileged_obs=True)")
-    from losses.transforms import compass_reading
+    from envs.sensors import compass_reading
 
     return compass_reading(torch.as_tensor(np.asarray(obs["heading"])).reshape(1))
 

@@ -4,9 +4,10 @@ It drives what an agent node runs: ``env_factory(seed=...)`` wrapped by
 :class:`collectors._worker.NodeEnvFactory` (``InitTracker`` + ``node_id``) and the acting
 TensorDict policy (``MixturePolicy`` with a ``LearnerSchedule``, the epsilon-greedy Q policy in
 ``EvalModePolicy``, the recurrent NavA3C+D1D2 actor) with the learner's ``state_dict`` loaded.
-Metrics come from the rollout TensorDicts (:class:`Episode`, :func:`summarise`): episode ``k``
-of layout ``i`` is seeded ``seed + i + k * len(suite)`` (env and torch), so a layout's episode
-does not depend on which other layouts are evaluated.
+Metrics come from the rollout TensorDicts under the protocol of :mod:`envs.evaluation` (which
+episodes in which order, :class:`Episode`, :func:`summarise`), the one the Gymnasium driver
+:func:`envs.outside.evaluate` runs for any other policy: episode ``k`` of layout ``i`` is
+seeded ``seed + i + k * len(suite)`` (env and torch).
 
 :class:`EvalSpec` (picklable) says what to evaluate; :func:`evaluate_policy` evaluates in this
 process; :class:`pipeline.eval.process.Evaluator` in a spawned, low-priority process off the
@@ -16,8 +17,7 @@ learner's path. Weights are loaded and snapshotted by :mod:`pipeline.eval.weight
 from __future__ import annotations
 
 import copy
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Callable, Iterator
 
 import numpy as np
@@ -29,14 +29,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from collectors._worker import NodeEnvFactory
 from envs.actions import NUM_ACTIONS
 from envs.layout import Layout
-from pipeline.reporting.seeds import wilson_interval
+from envs.evaluation import (METRICS, Episode, episode_plan, episode_record,  # noqa: F401
+                             json_metrics, summarise, wilson_interval)  # (re-exported)
 from pipeline.reporting.video import write_video
 from pipeline.eval.weights import load_weights, snapshot_weights  # noqa: F401  (re-exported)
 
-#: Keys of :func:`evaluate_policy`'s result (all floats).
-METRICS = ("success", "distance", "accuracy", "episode_length", "spl", "death_rate", "episodes",
-           "return", "return_std", "successes", "success_lo", "success_hi", "collision_rate",
-           "path_ratio", "success_length")
 EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
 
 
@@ -82,43 +79,6 @@ class EvalSpec:
                                                     int(self.max_steps))
 
 
-@dataclass
-class Episode:
-    """What one evaluation episode measured (a maze's, or a buzz wire's: ``death`` is a hit,
-    distances are arc length to the finish point): geodesic metres to the goal at the start (SPL's
-    shortest path length l) and at the end, metres travelled (the sum of the position changes
-    per control step: SPL's p), steps where the executed action equals pi_t's label
-    ``expert_action``, the return (undiscounted sum of the env's rewards) and whether the agent
-    touched a wall (``collision``; False where the env reports none)."""
-
-    success: bool = False
-    death: bool = False
-    steps: int = 0
-    start_distance: float = 0.0
-    final_distance: float = 0.0
-    path_length: float = 0.0
-    agreements: int = 0
-    reward_sum: float = 0.0
-    collision: bool = False
-
-    @property
-    def path_ratio(self) -> float:
-        """Metres travelled per metre of the shortest path (1 = the shortest path)."""
-        return self.path_length / self.start_distance if self.start_distance > 0 else 1.0
-
-    @property
-    def spl(self) -> float:
-        longest = max(self.path_length, self.start_distance)
-        return float(self.success) * (self.start_distance / longest if longest > 0 else 1.0)
-
-
-def json_metrics(metrics: dict) -> dict:
-    """``metrics`` for strict JSON: a NaN or infinite value (``path_ratio`` with no success)
-    becomes ``null``, which every JSON reader takes (Python's ``NaN`` is not JSON)."""
-    return {k: None if isinstance(v, float) and not math.isfinite(v) else v
-            for k, v in metrics.items()}
-
-
 def _scalar(tensor: torch.Tensor) -> float:
     return float(tensor.reshape(-1)[0])
 
@@ -143,49 +103,6 @@ def episode_from_rollout(rollout: TensorDictBase) -> Episode:
                    reward_sum=float(nxt.get("reward").double().sum()), collision=collision)
 
 
-def episode_record(episode: Episode, layout: int, name: str, k: int, seed: int,
-                   textures: tuple[str, str] = ("", "")) -> dict:
-    """One episode as a flat row (``pipeline eval episodes_csv=``): the layout's index in the
-    suite and its name, the episode ``k`` on that layout and its seed, the names of its
-    ``wall_texture`` and ``floor_texture`` (empty outside the mazes), the :class:`Episode`
-    fields (``return`` for ``reward_sum``), ``spl``, ``path_ratio`` and the ``outcome``:
-    ``success``, ``death`` or ``timeout`` (neither: the time limit or the step cap)."""
-    row = {"layout": layout, "layout_name": name, "episode": k, "seed": seed,
-           "wall_texture": textures[0], "floor_texture": textures[1],
-           "outcome": "success" if episode.success else "death" if episode.death else "timeout"}
-    row.update({f.name: getattr(episode, f.name) for f in fields(Episode)})
-    row["return"] = row.pop("reward_sum")
-    row.update(spl=episode.spl, path_ratio=episode.path_ratio)
-    return {key: int(v) if isinstance(v, bool) else v for key, v in row.items()}
-
-
-def summarise(episodes: list[Episode]) -> dict:
-    """:data:`METRICS` over ``episodes`` (floats; accuracy pools all decisions), the return's
-    mean and standard deviation, the success count with its Wilson 95 % interval, the share of
-    episodes with a wall contact, and over the successful episodes the mean steps
-    (``success_length``: seed 001's trajectory length) and metres travelled per metre of the
-    shortest path (``path_ratio``; both NaN without a success)."""
-    if not episodes:
-        raise ValueError("no episodes to summarise")
-    mean = lambda values: float(np.mean(list(values)))
-    steps, successes = sum(e.steps for e in episodes), sum(e.success for e in episodes)
-    won = [e for e in episodes if e.success]
-    returns = np.array([e.reward_sum for e in episodes], dtype=np.float64)
-    lo, hi = wilson_interval(successes, len(episodes))
-    return {"success": mean(e.success for e in episodes),
-            "distance": mean(e.final_distance for e in episodes),
-            "accuracy": sum(e.agreements for e in episodes) / steps if steps else math.nan,
-            "episode_length": mean(e.steps for e in episodes),
-            "spl": mean(e.spl for e in episodes),
-            "death_rate": mean(e.death for e in episodes),
-            "episodes": float(len(episodes)),
-            "return": float(returns.mean()), "return_std": float(returns.std()),
-            "successes": float(successes), "success_lo": lo, "success_hi": hi,
-            "collision_rate": mean(e.collision for e in episodes),
-            "path_ratio": mean(e.path_ratio for e in won) if won else math.nan,
-            "success_length": mean(e.steps for e in won) if won else math.nan}
-
-
 # -- in-process evaluation ----------------------------------------------------------------
 class EvalSession:
     """The env and a checked policy of ``spec``, built once; :meth:`run` evaluates weights
@@ -201,17 +118,9 @@ class EvalSession:
             raise TypeError(f"env_factory built a {type(self.base).__name__}; the evaluation "
                             "needs an envs.make_env world (NavTorchEnv) to choose layouts")
         self.suite_size = len(self.base.task.layouts)
-        self.indices = self._indices(spec.layouts)
+        self.plan = episode_plan(self.suite_size, spec.layouts, spec.episodes, spec.seed)
+        self.indices = [i for i, k, _ in self.plan if k == 0]
         self._policy = self._make_policy()
-
-    def _indices(self, layouts) -> list[int]:
-        count = self.suite_size
-        indices = list(range(count)) if layouts is None else list(layouts)
-        bad = [i for i in indices if not 0 <= i < count]
-        if bad:
-            raise ValueError(f"layouts {bad} are out of range: the evaluation suite has {count} "
-                             f"layouts (0..{count - 1})")
-        return indices
 
     def _make_policy(self):
         with torch.random.fork_rng(devices=[]):  # initialising weights draws from torch's RNG
@@ -230,12 +139,11 @@ class EvalSession:
         load_weights(policy, weights, self.spec.strict)
         policy.eval()
         check_decision(policy, self.env, self.spec.exploration)
-        for k in range(self.spec.episodes):
-            for index in self.indices:
-                yield index, k, self.rollout(policy, index, self.episode_seed(index, k))
+        for index, k, seed in self.plan:
+            yield index, k, self.rollout(policy, index, seed)
 
     def episode_seed(self, index: int, k: int) -> int:
-        """The seed of episode ``k`` on layout ``index`` (see :class:`EvalSpec`)."""
+        """The seed of episode ``k`` on layout ``index`` (:func:`envs.evaluation.episode_plan`)."""
         return self.spec.seed + index + k * self.suite_size
 
     def run(self, weights, video_path=None, records: list | None = None) -> dict:

@@ -17,21 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a success rate ``successes / n`` (95 % for z = 1.96);
-    exactly 0 at 0 successes and exactly 1 at ``n``."""
-    if int(n) < 1:
-        raise ValueError(f"n={n} must be at least 1 (the number of episodes)")
-    if not 0 <= successes <= n:
-        raise ValueError(f"successes={successes} must be in [0, n={n}]")
-    p, z2 = successes / n, z * z
-    denom = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / denom
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)
-    hi = 1.0 if successes == n else min(1.0, centre + half)
-    return lo, hi
+from envs.evaluation import wilson_interval  # noqa: F401  (re-exported)
 
 
 #: Two-sided 95 % quantiles of Student's t, degrees of freedom 1..30 (beyond: 1.96).
