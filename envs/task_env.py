@@ -13,6 +13,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 
+from envs.gym_common import reset_layout
+
 
 class TaskEnv(EnvBase):
     """Base of a TorchRL env whose ``self.task`` runs the episodes (batch size ``[]``)."""
@@ -25,8 +27,15 @@ class TaskEnv(EnvBase):
             out[name] = torch.tensor([bool(info.get(name, False))])
         return TensorDict(out, batch_size=[], device=self.device)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        out = self._to_tensordict(self.task.reset(), {})
+    def _reset(self, tensordict: TensorDictBase | None = None, options: dict | None = None,
+               **kwargs) -> TensorDictBase:
+        """A new episode; ``env.reset(options={"layout": i or name})`` drives course ``i`` of
+        the suite (as the Gymnasium envs); an unknown keyword or option raises."""
+        if kwargs:
+            raise TypeError(f"reset() got unexpected keywords {sorted(kwargs)}; it takes "
+                            "options={'layout': index or name}")
+        names = [getattr(layout, "name", "") for layout in self.task.layouts]
+        out = self._to_tensordict(self.task.reset(reset_layout(options, names)), {})
         false = torch.zeros(1, dtype=torch.bool)
         out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
         return out
