@@ -115,6 +115,10 @@ def make_env(seed: int | None = None, device="cpu", **options) -> EnvBase:
     ``family=`` is the old name of ``world=`` (a DeprecationWarning; it goes in 0.3.0).
     """
     options = renamed_world(options)
+    if "algo" in options:
+        raise TypeError(f"make_env(algo={options['algo']!r}): an algorithm preset's world is "
+                        f"pipeline.make_env({options['algo']!r}, seed=..., **overrides) (envs "
+                        "knows the worlds, not the presets)")
     if options.get("world") == "buzzwire":
         from envs.buzzwire.interfaces import BuzzWireTorchEnv
         options.pop("world")

@@ -6,8 +6,8 @@ network and wraps it in the very policy module the evaluation runs
 (:class:`pipeline.build.parts.PolicyFactory`, role ``"eval"``). The returned :class:`Agent` keeps
 what the env's transforms would carry between steps — the LSTM state, the previous action and
 reward, the start-of-episode flag (which also resets the turn-reversal rule) — and reads a
-compass network's (cos, sin) from the observation's ``heading`` (the Gymnasium env returns it
-in ``info``), so
+compass network's (cos, sin) from the observation's ``compass`` (the Gymnasium env's
+``compass=True``, which ``algo=`` sets for such a preset) or its ``heading``, so
 ``agent.act(obs)`` works on the plain observations of ``gymnasium.make("mindagger/...")`` or
 ``envs.make_env``::
 
@@ -83,6 +83,8 @@ class Agent:
         return action
 
     def _input(self, obs, reward: float) -> TensorDict:
+        if not isinstance(obs, (dict, TensorDictBase)):  # obs_keys=("pixels",): the view alone
+            obs = {"pixels": obs}
         if isinstance(obs, TensorDictBase):
             td = obs.clone(False)
         else:
@@ -108,9 +110,10 @@ def _compass(obs) -> torch.Tensor:
     keys = obs.keys() if isinstance(obs, (dict, TensorDictBase)) else ()
     if "heading" not in keys:
         raise ValueError("this run's network reads a compass (net.compass=true), and the "
-                         "observation has neither 'compass' nor 'heading': pass the heading "
-                         "too, e.g. agent.act({**obs, 'heading': info['heading']}) with the "
-                         "Gymnasium env (or make it with privileged_obs=True)")
+                         "observation has neither 'compass' nor 'heading': make the Gymnasium "
+                         "env with compass=True (gymnasium.make('mindagger/Course-v0', "
+                         "algo=<the run's algorithm>) does), or pass the heading, e.g. "
+                         "agent.act({**obs, 'heading': info['heading']})")
     from envs.sensors import compass_reading
 
     return compass_reading(torch.as_tensor(np.asarray(obs["heading"])).reshape(1))

@@ -134,3 +134,16 @@ def target_env(**options):
 def buzzwire_env(**options):
     """Entry point of ``mindagger/BuzzWire-v0``."""
     return _gym_env("buzzwire", options)
+
+
+def preset_table() -> str:
+    """The Markdown table of docs/outside.md: per preset, the Gymnasium id and the env options
+    ``algo=`` gives (training world; the held-out world differs in suite and spawn)."""
+    from pipeline.config.algorithms import ALGORITHMS, algorithm
+
+    rows = ["| `algo=` | id | options of the training world |", "|---|---|---|"]
+    for algo in ALGORITHMS:
+        options = preset_world(algo)
+        shown = ", ".join(f"{k}={v!r}" for k, v in options.items() if k != "world")
+        rows.append(f"| `{algo}` | `{ALGO_WORLD_IDS[algorithm(algo).world]}` | `{shown}` |")
+    return "\n".join(rows)
