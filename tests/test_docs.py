@@ -141,3 +141,13 @@ def test_markdown_names_only_code_that_exists(name):
         if not glob.glob(str(ROOT / path)):
             missing.append(path)
     assert not missing, f"{name} names code that does not exist: {sorted(missing)}"
+
+
+def test_the_outside_page_lists_each_presets_gymnasium_options():
+    from pipeline.interop.presets import TABLE_MARKS, preset_table
+
+    text = TEXTS["docs/outside.md"]
+    table = text.split(TABLE_MARKS[0])[1].split(TABLE_MARKS[1])[0].strip()
+    assert table == preset_table(), ("docs/outside.md's preset table is stale: regenerate it with "
+                                     "python -c 'from pipeline.interop.presets import "
+                                     "write_preset_table; write_preset_table()'")

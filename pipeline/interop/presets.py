@@ -147,3 +147,17 @@ def preset_table() -> str:
         shown = ", ".join(f"{k}={v!r}" for k, v in options.items() if k != "world")
         rows.append(f"| `{algo}` | `{ALGO_WORLD_IDS[algorithm(algo).world]}` | `{shown}` |")
     return "\n".join(rows)
+
+
+TABLE_MARKS = ("<!-- begin preset table -->", "<!-- end preset table -->")
+
+
+def write_preset_table(path="docs/outside.md") -> None:
+    """Put :func:`preset_table` between the :data:`TABLE_MARKS` of ``path``."""
+    from pathlib import Path
+
+    page = Path(path)
+    text = page.read_text()
+    head, rest = text.split(TABLE_MARKS[0], 1)
+    tail = rest.split(TABLE_MARKS[1], 1)[1]
+    page.write_text(f"{head}{TABLE_MARKS[0]}\n{preset_table()}\n{TABLE_MARKS[1]}{tail}")

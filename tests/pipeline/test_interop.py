@@ -5,6 +5,7 @@ import math
 
 import gymnasium
 import numpy as np
+from gymnasium.utils.env_checker import check_env
 import pytest
 import torch
 from torchrl.envs import GymEnv
@@ -66,6 +67,9 @@ def test_an_explicit_option_overrides_the_preset_and_config_takes_pipeline_optio
                          obs_keys=("pixels",), view_for="NatureCNN")
     assert env.observation_space.shape == (48, 64, 3)
     assert env.unwrapped.config.suite == "course-train-200"
+    check_env(env.unwrapped, skip_render_check=True)
+    check_env(gymnasium.make("mindagger/Course-v0", algo="mindagger").unwrapped,
+              skip_render_check=True)
     opts = gym_options("mindagger", config={"textures": "random"})
     assert opts["textures"] == "random"
     held_out = gym_options("dagger", evaluation=True)
