@@ -1,0 +1,158 @@
+"""imitation's DAgger (``SimpleDAggerTrainer`` with ``bc.BC`` and an SB3 ``ActorCriticCnnPolicy``)
+on the training world of ``make train ALGO=dagger``, our expert labelling, for the same
+wall-clock minutes, scored as ``pipeline eval`` scores our runs.
+
+The world: ``gymnasium.make("mindagger/Course-v0", algo="dagger", image_size=(96, 64),
+obs_keys=("pixels",))``, pixels only (48x64, a view NatureCNN takes), each env wrapped in
+imitation's ``RolloutInfoWrapper``, an SB3 VecEnv of ``--n-envs`` envs with ``VecTransposeImage``
+(the CNN reads channels first). The expert is ``envs.outside.ExpertPolicy(venv)``: pi_t's label
+of each env's current state (``env_method("expert_label")``).
+
+Rounds of DAgger until the deadline (``--minutes``, default 17) or ``--rounds``: each round
+rolls out ``--round-steps`` steps or more (whole episodes) mixing the expert and the BC policy
+by imitation's beta schedule (the expert's action with probability beta, 1 at round 0 down to
+0 at round 15), every visited state labelled by the expert, then trains BC ``--bc-epochs``
+epochs on every state labelled so far (imitation's ``extend_and_update``). The states reported
+are the expert-labelled transitions BC trained on. At the deadline or after Ctrl-C/SIGTERM the
+round in progress stops at once (a rollout's unfinished round is not trained on); the policy is
+saved as ``policy.zip`` (``ActorCriticCnnPolicy.load``).
+
+imitation 1.0.1 with gymnasium 1.4 and Stable-Baselines3 2.9.2 (installed ``--no-deps``, its
+pins ask for gymnasium 0.29 and SB3 2.2): the trainer, BC, the wrapper and the collector run as
+they are. One call of the round differs from ``SimpleDAggerTrainer.train``: it asks
+``rollout.generate_trajectories`` for ``deterministic_policy=True``, which imitation refuses
+for an expert that is a callable and not an SB3 policy (``ValueError: Cannot set
+deterministic_policy=True when policy is a callable``); the expert is deterministic, so the
+round here passes the default (False), and checks the deadline between rounds and inside them.
+
+Full run (17 minutes, then about 2x100 scored episodes):
+    python examples/imitation_dagger.py --results docs/results/outside
+Tiny run (seconds):
+    python examples/imitation_dagger.py --rounds 1 --round-steps 64 --n-envs 2 \\
+        --image-size 72 64 --time-limit 3 --eval-suite course-test --eval-layouts 2 \\
+        --out /tmp/dagger --results /tmp/outside
+"""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from pathlib import Path
+
+import _common as common
+
+NAME = "imitation-dagger"
+ABOUT = ("imitation 1.0.1 SimpleDAggerTrainer + bc.BC, ActorCriticCnnPolicy, pixels, "
+         "our expert's labels")
+
+
+def parse(argv=None):
+    p = common.parser(__doc__.split("\n\n")[0], out="runs/outside/imitation-dagger")
+    p.add_argument("--rounds", type=int, default=None,
+                   help="stop after this many rounds (default: the deadline only)")
+    p.add_argument("--round-steps", type=int, default=5000,
+                   help="env steps (at least) rolled out per round")
+    p.add_argument("--bc-epochs", type=int, default=4,
+                   help="BC epochs per round over all labelled states (imitation's default)")
+    p.add_argument("--batch-size", type=int, default=32, help="BC batch (imitation's default)")
+    p.add_argument("--lr", type=float, default=1e-3, help="BC's Adam learning rate")
+    return p.parse_args(argv)
+
+
+def build(args, venv, out: Path):
+    """The BC learner and the DAgger trainer (logs as CSV under ``out/logs``)."""
+    import numpy as np
+    from imitation.algorithms import bc
+    from imitation.algorithms.dagger import SimpleDAggerTrainer
+    from imitation.util import logger as imitation_logger
+    from stable_baselines3.common.policies import ActorCriticCnnPolicy
+
+    from envs.outside import ExpertPolicy
+
+    rng = np.random.default_rng(args.seed)
+    log = imitation_logger.configure(out / "logs", ["csv"])
+    policy = ActorCriticCnnPolicy(venv.observation_space, venv.action_space,
+                                  lr_schedule=lambda _: args.lr)
+    learner = bc.BC(observation_space=venv.observation_space, action_space=venv.action_space,
+                    rng=rng, policy=policy, batch_size=args.batch_size,
+                    optimizer_kwargs={"lr": args.lr}, custom_logger=log)
+    shutil.rmtree(out / "dagger", ignore_errors=True)  # a fresh run: no old round's demos
+    return SimpleDAggerTrainer(venv=venv, scratch_dir=out / "dagger",
+                               expert_policy=ExpertPolicy(venv), bc_trainer=learner, rng=rng,
+                               custom_logger=log)
+
+
+def one_round(trainer, args, deadline) -> None:
+    """``SimpleDAggerTrainer.train``'s round (see the module's docstring): roll out, then BC on
+    every labelled state; :class:`_common.Stop` at the deadline."""
+    from imitation.data import rollout
+
+    collector = trainer.create_trajectory_collector()
+    expert = trainer.expert_policy
+
+    def labels(obs, state, episode_start):
+        deadline.check()
+        return expert(obs, state, episode_start)
+
+    until = rollout.make_sample_until(min_timesteps=max(args.round_steps, trainer.batch_size),
+                                      min_episodes=3)
+    rollout.generate_trajectories(policy=labels, venv=collector, sample_until=until,
+                                  rng=collector.rng)
+    trainer.extend_and_update({"n_epochs": args.bc_epochs, "log_rollouts_venv": None,
+                               "progress_bar": False, "on_batch_end": deadline.check})
+
+
+def labelled_states(trainer) -> int:
+    """Expert-labelled transitions in BC's dataset: imitation keeps the aggregated demos in
+    ``DAggerTrainer._all_demos`` (1.0.1 has no public accessor)."""
+    return sum(len(t) for t in trainer._all_demos)
+
+
+def train(args, deadline) -> dict:
+    """Rounds until the deadline or ``--rounds``; the policy is saved as ``out/policy.zip``."""
+    import datasets
+    from imitation.data.wrappers import RolloutInfoWrapper
+    from stable_baselines3.common.vec_env import VecTransposeImage
+
+    datasets.disable_progress_bars()  # imitation saves each episode as a datasets folder
+    # imitation 1.0.1 logs BC's loss tensors with float(); newer torch warns, harmlessly
+    warnings.filterwarnings("ignore", "Converting a tensor with requires_grad", UserWarning)
+    out = Path(args.out)
+    venv = VecTransposeImage(common.make_venv(args, common.world_options(args),
+                                              RolloutInfoWrapper))
+    rounds, stopped = 0, "rounds"
+    try:
+        trainer = build(args, venv, out)
+        print(f"training: DAgger on {venv.num_envs} envs", flush=True)
+        while args.rounds is None or rounds < args.rounds:
+            deadline.check()
+            one_round(trainer, args, deadline)
+            rounds += 1
+            print(f"round {rounds}: {labelled_states(trainer):,} labelled states, "
+                  f"{deadline.elapsed_minutes():.1f} min", flush=True)
+    except common.Stop as stop:
+        stopped = stop.reason
+    finally:
+        venv.close()
+    trainer.policy.save(str(out / "policy.zip"))
+    return {"states": labelled_states(trainer), "rounds": rounds, "stopped": stopped,
+            "view": common.view_text(venv.observation_space),
+            "train_options": common.world_options(args), "n_envs": args.n_envs,
+            "vec": args.vec}
+
+
+def load(out: Path):
+    from stable_baselines3.common.policies import ActorCriticCnnPolicy
+
+    return ActorCriticCnnPolicy.load(str(out / "policy.zip"), device="cpu")
+
+
+def main(argv=None) -> int:
+    args = parse(argv)
+    return common.run(args, argv, NAME, train, load, ABOUT)
+
+
+if __name__ == "__main__":
+    from pipeline.runs import stop
+
+    stop.exit_with(main())
