@@ -34,6 +34,9 @@ PRESET = "dagger"
 ENV_ID = "mindagger/Course-v0"
 #: The Markdown table, written next to the results folder.
 TABLE_NAME = "outside-learners.md"
+#: The distributions whose versions a result records.
+VERSIONS = ("torch", "gymnasium", "stable-baselines3", "imitation", "datasets", "jsonpickle",
+            "mindagger")
 #: The two scorings of every learner: without and with the turn-reversal rule.
 SCORINGS = {"plain": False, "no_reversal": True}
 
@@ -173,7 +176,8 @@ def run(args, argv, learner: str, train, load, about: str) -> int:
             deadline = Deadline(args.minutes)
             with stop.deferring():
                 facts = train(args, deadline)
-            facts.update(minutes=args.minutes, wall_minutes=round(deadline.elapsed_minutes(), 2))
+            facts.update(minutes=args.minutes, wall_minutes=round(deadline.elapsed_minutes(), 2),
+                         command=command(argv))
             (out / "train.json").write_text(json.dumps(facts, indent=2) + "\n")
             print(f"trained: {facts}", flush=True)
             if stop.asked():
@@ -183,9 +187,11 @@ def run(args, argv, learner: str, train, load, about: str) -> int:
             scores = score(load(out), args, **world_options(args))
         except KeyboardInterrupt:
             return _stopped(argv, out)
-    record = {"learner": learner, "about": about, "command": command(argv), **provenance(),
-              **facts, "eval_suite": args.eval_suite, "eval_layouts": args.eval_layouts,
+    record = {"learner": learner, "about": about, **provenance(), **facts,
+              "eval_suite": args.eval_suite, "eval_layouts": args.eval_layouts,
               "scoring_options": world_options(args), "scores": scores}
+    if args.score_only:
+        record["scored_by"] = command(argv)
     if args.results:
         path = write_results(Path(args.results), learner, record)
         print(f"results: {path} and {Path(args.results).parent / TABLE_NAME}")
@@ -225,16 +231,15 @@ def success_text(metrics: dict) -> str:
 
 # -- results -----------------------------------------------------------------------------------
 def provenance() -> dict:
-    """Git commit, date, host and library versions of this run."""
-    import gymnasium
-    import torch
+    """Git commit, date, host and the versions of the libraries that matter here."""
+    from importlib import metadata
 
-    versions = {"python": platform.python_version(), "torch": torch.__version__,
-                "gymnasium": gymnasium.__version__}
-    for name in ("stable_baselines3", "imitation"):
-        module = sys.modules.get(name)
-        if module is not None:
-            versions[name] = module.__version__
+    versions = {"python": platform.python_version()}
+    for name in VERSIONS:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
     return {"commit": git_commit(), "date": datetime.datetime.now().isoformat(timespec="seconds"),
             "host": platform.node(), "cpus": _cpus(), "versions": versions}
 
