@@ -14,12 +14,16 @@ RESUME ?=
 
 setup: $(STAMP)
 
-# CPU torch first (plain `torch` would pull a multi-GB CUDA build), then the project.
+# CPU torch first (plain `torch` would pull a multi-GB CUDA build), then the project, then
+# imitation with --no-deps: 1.0.1 pins gymnasium~=0.29 and stable-baselines3~=2.2, yet its DAgger
+# and BC run with ours (gymnasium 1.x, SB3 2.9.2; docs/outside.md), and the examples extra holds
+# what their imports need.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e ".[dev,ray]"
+	$(PY) -m pip install -q -e ".[dev,ray,examples]"
+	$(PY) -m pip install -q --no-deps imitation==1.0.1
 	touch $(STAMP)
 
 # Two pytest workers (most tests wait on spawned processes), then the deadline tests alone;
