@@ -251,13 +251,15 @@ def _cpus() -> int:
 
 
 def git_commit() -> str:
-    """The checkout's short commit, ``-dirty`` with uncommitted changes to tracked files."""
+    """The checkout's short commit, ``-dirty`` with uncommitted changes to tracked files (but
+    docs/results, where the runs write)."""
     def git(*words):
         return subprocess.run(["git", "-C", str(ROOT), *words], capture_output=True,
                               text=True).stdout.strip()
 
     commit = git("rev-parse", "--short", "HEAD") or "unknown"
-    return commit + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+    return commit + ("-dirty" if git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                                       ":!docs/results") else "")
 
 
 def write_results(folder: Path, name: str, record: dict) -> Path:
@@ -295,7 +297,9 @@ def render_table(folder: Path) -> str:
              f"world of `make train ALGO={PRESET}` for the minutes shown (2-core CPU machine "
              "unless the host says otherwise) and was scored as `pipeline eval` scores a run: "
              "success k/n with its Wilson 95 % interval, without and with the turn-reversal "
-             "rule. See [Use the worlds from your own code](../outside.md).", "",
+             "rule. Our runs (`ours-*`) apply the rule themselves (`nodes.no_reversal`), so "
+             "both their columns have it. See [Use the worlds from your own code]"
+             "(../outside.md).", "",
              "| learner | minutes | states / frames | suite | success | success, no-reversal "
              "| date, commit, host |", "|---|---|---|---|---|---|---|"]
     lines += [_row(r) for r in records]

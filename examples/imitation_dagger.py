@@ -14,8 +14,10 @@ by imitation's beta schedule (the expert's action with probability beta, 1 at ro
 0 at round 15), every visited state labelled by the expert, then trains BC ``--bc-epochs``
 epochs on every state labelled so far (imitation's ``extend_and_update``). The states reported
 are the expert-labelled transitions BC trained on. At the deadline or after Ctrl-C/SIGTERM the
-round in progress stops at once (a rollout's unfinished round is not trained on); the policy is
-saved as ``policy.zip`` (``ActorCriticCnnPolicy.load``).
+round in progress stops at once: a cut rollout is not trained on, a cut BC pass keeps the
+batches it did (its states count); the policy is saved as ``policy.zip``
+(``ActorCriticCnnPolicy.load``). imitation writes each episode as a ``datasets`` folder under
+``--out``/dagger (about 9 KB a state).
 
 imitation 1.0.1 with gymnasium 1.4 and Stable-Baselines3 2.9.2 (installed ``--no-deps``, its
 pins ask for gymnasium 0.29 and SB3 2.2): the trainer, BC, the wrapper and the collector run as
@@ -51,7 +53,9 @@ def parse(argv=None):
     p.add_argument("--rounds", type=int, default=None,
                    help="stop after this many rounds (default: the deadline only)")
     p.add_argument("--round-steps", type=int, default=5000,
-                   help="env steps (at least) rolled out per round")
+                   help="env steps (at least) rolled out per round; imitation's default, 500, "
+                        "suits small envs: BC's epochs over all states cost more every round, "
+                        "so fewer, larger rounds label more states in the minutes")
     p.add_argument("--bc-epochs", type=int, default=4,
                    help="BC epochs per round over all labelled states (imitation's default)")
     p.add_argument("--batch-size", type=int, default=32, help="BC batch (imitation's default)")

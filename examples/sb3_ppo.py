@@ -12,15 +12,16 @@ potentials (the negative distance; Ng et al. 1999, up to the discount), so it le
 policy of the goal reward nearly unchanged. The scoring does not use the reward.
 
 An SB3 VecEnv of ``--n-envs`` envs (8; a DummyVecEnv on 2 cores, ``--vec subproc`` for a
-SubprocVecEnv: see ``_common.make_venv``), PPO with the Atari hyper-parameters of rl-baselines3-zoo, stopped by a
-callback at the deadline (``--minutes``, default 17, ``make train``'s budget) or at
+SubprocVecEnv: see ``_common.make_venv``), PPO with the Atari hyper-parameters of
+rl-baselines3-zoo (clip 0.1, entropy 0.01, 4 epochs, lr 2.5e-4), stopped by a callback at the
+deadline (``--minutes``, default 17, ``make train``'s budget) or at
 ``--timesteps``. Ctrl-C or SIGTERM stops the training at the next step: the model is saved and
 the command that scores it (``--score-only``) is printed; the exit status is 130/143.
 
 Full run (17 minutes, then about 2x100 scored episodes):
     python examples/sb3_ppo.py --results docs/results/outside
 Tiny run (seconds):
-    python examples/sb3_ppo.py --timesteps 64 --n-envs 2 --vec dummy --n-steps 32 \\
+    python examples/sb3_ppo.py --timesteps 64 --n-envs 2 --n-steps 32 \\
         --image-size 72 64 --time-limit 3 --eval-suite course-test --eval-layouts 2 \\
         --out /tmp/ppo --results /tmp/outside
 """

@@ -58,8 +58,9 @@ def _acts(policy) -> int:
 def test_sb3_ppo_trains_saves_and_scores(tmp_path):
     from stable_baselines3 import PPO
 
-    _run("sb3_ppo.py", *TINY, "--eval-layouts", "2", "--vec", "dummy", "--n-steps", "32", "--timesteps", "64",
-         "--out", str(tmp_path / "ppo"), "--results", str(tmp_path / "outside"))
+    _run("sb3_ppo.py", *TINY, "--eval-layouts", "2", "--vec", "dummy", "--n-steps", "32",
+         "--timesteps", "64", "--out", str(tmp_path / "ppo"),
+         "--results", str(tmp_path / "outside"))
     record = _scored(tmp_path / "outside", "sb3-ppo", episodes=2)
     assert record["frames"] == 64 and record["stopped"] == "timesteps"
     assert record["view"] == "36x64" and record["versions"]["stable-baselines3"]
@@ -69,8 +70,9 @@ def test_sb3_ppo_trains_saves_and_scores(tmp_path):
 def test_imitation_dagger_labels_states_trains_bc_and_scores(tmp_path):
     from stable_baselines3.common.policies import ActorCriticCnnPolicy
 
-    _run("imitation_dagger.py", *TINY, "--eval-layouts", "2", "--rounds", "1", "--round-steps", "64", "--bc-epochs",
-         "1", "--out", str(tmp_path / "dagger"), "--results", str(tmp_path / "outside"))
+    _run("imitation_dagger.py", *TINY, "--eval-layouts", "2", "--rounds", "1", "--round-steps",
+         "64", "--bc-epochs", "1", "--out", str(tmp_path / "dagger"),
+         "--results", str(tmp_path / "outside"))
     record = _scored(tmp_path / "outside", "imitation-dagger", episodes=2)
     assert record["rounds"] == 1 and record["stopped"] == "rounds"
     assert record["states"] >= 64  # the round's expert-labelled transitions, all in BC's data
