@@ -73,6 +73,29 @@ class ExpertPolicy:
     def __call__(self, observation, state=None, episode_start=None):
         return self.predict(observation, state, episode_start)
 
+    def as_sb3_policy(self):
+        """This expert as a Stable-Baselines3 ``BasePolicy`` (needs stable-baselines3): what
+        ``imitation``'s ``SimpleDAggerTrainer(expert_policy=...).train()`` takes (it asks for
+        deterministic rollouts, which imitation refuses for a plain callable)."""
+        return _sb3_expert(self)
+
+
+def _sb3_expert(expert: ExpertPolicy):
+    """An SB3 ``BasePolicy`` whose ``predict`` is ``expert``'s (no parameters, nothing trained)."""
+    from stable_baselines3.common.policies import BasePolicy
+
+    class SB3ExpertPolicy(BasePolicy):
+        def __init__(self):
+            super().__init__(expert.observation_space, expert.action_space)
+
+        def predict(self, observation, state=None, episode_start=None, deterministic=False):
+            return expert.predict(observation, state, episode_start, deterministic)
+
+        def _predict(self, observation, deterministic: bool = False):
+            return torch.as_tensor(expert.labels()).reshape(-1)
+
+    return SB3ExpertPolicy()
+
 
 def _batch_size(observation) -> int | None:
     first = next(iter(observation.values())) if isinstance(observation, dict) else observation

@@ -14,18 +14,17 @@ by imitation's beta schedule (the expert's action with probability beta, 1 at ro
 0 at round 15), every visited state labelled by the expert, then trains BC ``--bc-epochs``
 epochs on every state labelled so far (imitation's ``extend_and_update``). The states reported
 are the expert-labelled transitions BC trained on. At the deadline or after Ctrl-C/SIGTERM the
-round in progress stops at once: a cut rollout is not trained on, a cut BC pass keeps the
-batches it did (its states count); the policy is saved as ``policy.zip``
+round in progress stops at the next env step or BC batch: a cut rollout is not trained on, a
+cut BC pass keeps the batches it did (its states count); the policy is saved as ``policy.zip``
 (``ActorCriticCnnPolicy.load``). imitation writes each episode as a ``datasets`` folder under
 ``--out``/dagger (about 9 KB a state).
 
 imitation 1.0.1 with gymnasium 1.4 and Stable-Baselines3 2.9.2 (installed ``--no-deps``, its
 pins ask for gymnasium 0.29 and SB3 2.2): the trainer, BC, the wrapper and the collector run as
-they are. One call of the round differs from ``SimpleDAggerTrainer.train``: it asks
-``rollout.generate_trajectories`` for ``deterministic_policy=True``, which imitation refuses
-for an expert that is a callable and not an SB3 policy (``ValueError: Cannot set
-deterministic_policy=True when policy is a callable``); the expert is deterministic, so the
-round here passes the default (False), and checks the deadline between rounds and inside them.
+they are. The expert goes in as ``ExpertPolicy(venv).as_sb3_policy()``: ``train`` asks for
+deterministic rollouts, which imitation refuses for a plain callable. Each round is one call of
+``SimpleDAggerTrainer.train``; the deadline is checked at every step of the VecEnv
+(:class:`Deadline`, an SB3 ``VecEnvWrapper``) and between BC batches.
 
 Full run (17 minutes, then about 2x100 scored episodes):
     python examples/imitation_dagger.py --results docs/results/outside
@@ -82,28 +81,34 @@ def build(args, venv, out: Path):
                     optimizer_kwargs={"lr": args.lr}, custom_logger=log)
     shutil.rmtree(out / "dagger", ignore_errors=True)  # a fresh run: no old round's demos
     return SimpleDAggerTrainer(venv=venv, scratch_dir=out / "dagger",
-                               expert_policy=ExpertPolicy(venv), bc_trainer=learner, rng=rng,
+                               expert_policy=ExpertPolicy(venv).as_sb3_policy(),
+                               bc_trainer=learner, rng=rng,
                                custom_logger=log)
 
 
+def deadline_venv(venv, deadline):
+    """``venv`` raising :class:`_common.Stop` at the first step past the deadline or a signal."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class Deadline(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            deadline.check()
+            return self.venv.step_wait()
+
+    return Deadline(venv)
+
+
 def one_round(trainer, args, deadline) -> None:
-    """``SimpleDAggerTrainer.train``'s round (see the module's docstring): roll out, then BC on
-    every labelled state; :class:`_common.Stop` at the deadline."""
-    from imitation.data import rollout
-
-    collector = trainer.create_trajectory_collector()
-    expert = trainer.expert_policy
-
-    def labels(obs, state, episode_start):
-        deadline.check()
-        return expert(obs, state, episode_start)
-
-    until = rollout.make_sample_until(min_timesteps=max(args.round_steps, trainer.batch_size),
-                                      min_episodes=3)
-    rollout.generate_trajectories(policy=labels, venv=collector, sample_until=until,
-                                  rng=collector.rng)
-    trainer.extend_and_update({"n_epochs": args.bc_epochs, "log_rollouts_venv": None,
-                               "progress_bar": False, "on_batch_end": deadline.check})
+    """One round of ``SimpleDAggerTrainer.train``: roll out at least ``--round-steps`` steps,
+    then BC on every labelled state (:class:`_common.Stop` at the deadline, between BC
+    batches; at every env step by :func:`deadline_venv`)."""
+    steps = max(args.round_steps, trainer.batch_size)
+    trainer.train(steps, rollout_round_min_episodes=3, rollout_round_min_timesteps=steps,
+                  bc_train_kwargs={"n_epochs": args.bc_epochs, "log_rollouts_venv": None,
+                                   "progress_bar": False, "on_batch_end": deadline.check})
 
 
 def labelled_states(trainer) -> int:
@@ -122,8 +127,8 @@ def train(args, deadline) -> dict:
     # imitation 1.0.1 logs BC's loss tensors with float(); newer torch warns, harmlessly
     warnings.filterwarnings("ignore", "Converting a tensor with requires_grad", UserWarning)
     out = Path(args.out)
-    venv = VecTransposeImage(common.make_venv(args, common.world_options(args),
-                                              RolloutInfoWrapper))
+    venv = deadline_venv(VecTransposeImage(common.make_venv(args, common.world_options(args),
+                                                            RolloutInfoWrapper)), deadline)
     rounds, stopped = 0, "rounds"
     try:
         trainer = build(args, venv, out)

@@ -145,6 +145,9 @@ def test_the_expert_reads_a_single_env_an_sb3_vec_env_and_the_buzz_wire():
     obs = venv.reset()
     labels = [int(e.unwrapped._label) for e in venv.envs]
     assert list(ExpertPolicy(venv)(obs)[0]) == labels
+    sb3 = ExpertPolicy(venv).as_sb3_policy()  # what imitation's SimpleDAggerTrainer.train takes
+    assert list(sb3.predict(obs, deterministic=True)[0]) == labels
+    assert sb3.observation_space == venv.observation_space and not list(sb3.parameters())
     with pytest.raises(ValueError, match="batch of 3"):
         ExpertPolicy(venv).predict(np.zeros((3, 16, 16, 3), np.uint8))
     wire = gymnasium.make("mindagger/BuzzWire-v0", suite="wire-sine-50", image_size=(16, 16))
