@@ -6,11 +6,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch
+
 
 def evaluate(policy, algo: str | None = None, *, suite: str | None = None,
              episodes: int | None = None, layouts=None, seed: int | None = None,
              textures: str | None = None, no_reversal: bool = False, config: dict | None = None,
-             records: list | None = None, **env_options) -> dict:
+             records: list | None = None, threads: int | None = 1, **env_options) -> dict:
     """Score ``policy`` on the held-out world of ``algo`` (its preset, with pipeline options
     ``config``), or of a run when ``policy`` is a run directory (its agent drives, as
     :func:`pipeline.eval.agent.load_agent` builds it). Unless given, ``suite``, ``textures``,
@@ -19,8 +21,10 @@ def evaluate(policy, algo: str | None = None, *, suite: str | None = None,
     suite="course-test-100")`` gives ``pipeline eval RUN=<run_dir>
     world.test_suite=course-test-100``'s figures. ``env_options`` override the world's (e.g.
     ``obs_keys=("pixels",)``, ``image_size=(96, 64)`` for an outside CNN: a view option draws no
-    random number, so the episodes stay those of the run's evaluation). Returns the metrics of
-    :func:`envs.evaluation.summarise` with ``suite`` and ``textures``."""
+    random number, so the episodes stay those of the run's evaluation). ``threads``: torch's
+    threads while it drives (1, as ``pipeline eval`` and the in-training evaluator: a batch-1
+    forward gains nothing from a second; None keeps the caller's), restored after. Returns the
+    metrics of :func:`envs.evaluation.summarise` with ``suite`` and ``textures``."""
     from envs.outside import evaluate as drive
     from pipeline.eval.spec import EVAL_SEED
     from pipeline.interop.presets import preset_config, world_options
@@ -45,7 +49,12 @@ def evaluate(policy, algo: str | None = None, *, suite: str | None = None,
         options["textures"] = textures
     if layouts is None and cfg.eval.layouts:
         layouts = list(range(cfg.eval.layouts))
-    metrics = drive(policy, layouts=layouts, seed=cfg.seed + EVAL_SEED if seed is None else seed,
-                    episodes=cfg.eval.episodes if episodes is None else episodes,
-                    no_reversal=no_reversal, records=records, **options)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads or before)
+    try:
+        metrics = drive(policy, layouts=layouts, records=records, no_reversal=no_reversal,
+                        seed=cfg.seed + EVAL_SEED if seed is None else seed,
+                        episodes=cfg.eval.episodes if episodes is None else episodes, **options)
+    finally:
+        torch.set_num_threads(before)
     return {"suite": options["suite"], "textures": options.get("textures", ""), **metrics}
