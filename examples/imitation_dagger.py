@@ -24,7 +24,9 @@ pins ask for gymnasium 0.29 and SB3 2.2): the trainer, BC, the wrapper and the c
 they are. The expert goes in as ``ExpertPolicy(venv).as_sb3_policy()``: ``train`` asks for
 deterministic rollouts, which imitation refuses for a plain callable. Each round is one call of
 ``SimpleDAggerTrainer.train``; the deadline is checked at every step of the VecEnv
-(:class:`Deadline`, an SB3 ``VecEnvWrapper``) and between BC batches.
+(:class:`Deadline`, an SB3 ``VecEnvWrapper``) and between BC batches. imitation reads its saved
+demos back with int64 pixels (8x the memory: the first full run was killed at 24 GB), so the
+trainer here casts them back to uint8 (:func:`compact`).
 
 Full run (17 minutes, then about 2x100 scored episodes):
     python examples/imitation_dagger.py --results docs/results/outside
@@ -80,10 +82,37 @@ def build(args, venv, out: Path):
                     rng=rng, policy=policy, batch_size=args.batch_size,
                     optimizer_kwargs={"lr": args.lr}, custom_logger=log)
     shutil.rmtree(out / "dagger", ignore_errors=True)  # a fresh run: no old round's demos
-    return SimpleDAggerTrainer(venv=venv, scratch_dir=out / "dagger",
+    return compact(SimpleDAggerTrainer)(venv=venv, scratch_dir=out / "dagger",
                                expert_policy=ExpertPolicy(venv).as_sb3_policy(),
                                bc_trainer=learner, rng=rng,
                                custom_logger=log)
+
+
+def compact(trainer_class):
+    """``trainer_class`` keeping the demos it reads back with the observation space's dtype.
+
+    imitation 1.0.1 saves each episode as a ``datasets`` folder and reads it back with int64
+    pixels, 8x the uint8 the env gives: at 61,581 states of 48x64 the full run's process held
+    24 GB and was killed by the kernel (2026-12-23). This is ``DAggerTrainer._load_all_demos``
+    with a cast per loaded episode (its one change)."""
+    import dataclasses
+
+    import numpy as np
+    from imitation.data import rollout, serialize
+
+    class CompactDAggerTrainer(trainer_class):
+        def _load_all_demos(self):
+            dtype, counts = self.venv.observation_space.dtype, []
+            for round_num in range(self._last_loaded_round + 1, self.round_num + 1):
+                paths = self._get_demo_paths(self._demo_dir_path_for_round(round_num))
+                for path in paths:
+                    demo = serialize.load(path)[0]
+                    self._all_demos.append(dataclasses.replace(demo, obs=np.asarray(
+                        demo.obs, dtype=dtype)))
+                counts.append(len(paths))
+            return rollout.flatten_trajectories(self._all_demos), counts
+
+    return CompactDAggerTrainer
 
 
 def deadline_venv(venv, deadline):
