@@ -114,7 +114,8 @@ class NavEnv(gym_common.LabelledEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        layout = gym_common.reset_layout(options, [lay.name for lay in self.task.layouts])
+        layout = gym_common.reset_layout(options, [lay.name for lay in self.task.layouts]
+                                         ) if options else None
         if seed is not None:
             self.task.seed(seed)
         full = self.task.reset(layout)

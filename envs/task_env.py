@@ -34,8 +34,9 @@ class TaskEnv(EnvBase):
         if kwargs:
             raise TypeError(f"reset() got unexpected keywords {sorted(kwargs)}; it takes "
                             "options={'layout': index or name}")
-        names = [getattr(layout, "name", "") for layout in self.task.layouts]
-        out = self._to_tensordict(self.task.reset(reset_layout(options, names)), {})
+        layout = reset_layout(options, [getattr(lay, "name", "") for lay in self.task.layouts]
+                              ) if options else None
+        out = self._to_tensordict(self.task.reset(layout), {})
         false = torch.zeros(1, dtype=torch.bool)
         out.update({"done": false, "terminated": false.clone(), "truncated": false.clone()})
         return out

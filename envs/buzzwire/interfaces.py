@@ -95,7 +95,8 @@ class BuzzWireEnv(gym_common.LabelledEnv):
             raise ValueError(f"reset(options={options!r}): suite {self.config.suite!r} draws a "
                              "new wire every episode; choose a wire of a fixed suite (e.g. "
                              "suite='wire-sine-50')")
-        wire = gym_common.reset_layout(options, [w.name for w in self.task.wires])
+        wire = gym_common.reset_layout(options, [w.name for w in self.task.wires]
+                                       ) if options else None
         if seed is not None:
             self.task.seed(seed)
         full = self.task.reset(wire)

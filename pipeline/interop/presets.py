@@ -13,9 +13,6 @@ it always was.
 
 from __future__ import annotations
 
-#: The world each Gymnasium id builds (its entry point below).
-ID_WORLDS = {"mindagger/Course-v0": "course", "mindagger/LabMaze-v0": "labmaze",
-             "mindagger/TargetNav-v0": "target", "mindagger/BuzzWire-v0": "buzzwire"}
 #: Which id an algorithm's world is driven through (the algorithm table's ``world`` column).
 ALGO_WORLD_IDS = {"maze": "mindagger/Course-v0", "target": "mindagger/TargetNav-v0",
                   "buzzwire": "mindagger/BuzzWire-v0"}
@@ -39,24 +36,24 @@ def world_options(cfg, evaluation: bool = False) -> dict:
     """:func:`preset_world` of a run config ``cfg``."""
     from pipeline.build import parts
 
-    if evaluation:
-        factory = parts.world_factory(cfg, cfg.world.test_suite, parts.test_textures(cfg))
-    else:
-        factory = parts.world_factory(cfg)
+    factory = _factory(cfg, evaluation)
     options = {"world": "course", "suite": factory.suite, **factory.options}
     if hasattr(factory, "textures"):
         options["textures"] = factory.textures
-    if _reads_compass(factory):
+    if parts.reads_compass(cfg):  # our nodes add it with the losses.Compass transform
         options["compass"] = True
     if options["world"] == "buzzwire" and parts.algorithm(cfg.algo).network == "wire-q-features":
         options["features_obs"] = True  # the Gymnasium env observes features only when asked
     return options
 
 
-def _reads_compass(factory) -> bool:
-    from losses import Compass
+def _factory(cfg, evaluation: bool):
+    """The nodes' world factory of ``cfg``, or its held-out evaluation's."""
+    from pipeline.build import parts
 
-    return factory.transforms is Compass
+    if evaluation:
+        return parts.world_factory(cfg, cfg.world.test_suite, parts.test_textures(cfg))
+    return parts.world_factory(cfg)
 
 
 def gym_options(algo: str, evaluation: bool = False, config: dict | None = None,
@@ -71,12 +68,7 @@ def make_env(algo: str, seed: int | None = None, evaluation: bool = False,
     """The TorchRL env of ``algo``'s training world, with the transforms its nodes append (the
     heading sensor, a recurrent network's previous action and reward, the buzz wire's FENet):
     what one agent node drives. ``overrides``: env options on top of the preset's."""
-    from pipeline.build import parts
-
-    cfg = preset_config(algo, config)
-    suite, textures = (cfg.world.test_suite, parts.test_textures(cfg)) if evaluation else (None,
-                                                                                         None)
-    factory = parts.world_factory(cfg, suite, textures)
+    factory = _factory(preset_config(algo, config), evaluation)
     factory.options.update({k: v for k, v in overrides.items()
                             if k not in ("suite", "textures")})
     factory.suite = overrides.get("suite", factory.suite)
