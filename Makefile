@@ -10,7 +10,7 @@ ARGS ?=
 RUN ?=
 RESUME ?=
 
-.PHONY: setup test bench train eval compare show clean
+.PHONY: setup test bench train eval compare study show clean
 
 setup: $(STAMP)
 
@@ -55,6 +55,13 @@ FAMILY ?=
 ALGOS ?=
 compare: $(STAMP)
 	$(PY) -m pipeline compare $(if $(RUN),RUN=$(RUN)) minutes=$(MINUTES) seeds=$(SEEDS) $(if $(FAMILY),family=$(FAMILY),study=$(STUDY)) $(if $(ALGOS),algos=$(ALGOS)) $(ARGS)
+
+# A paper's table under its own protocol and ours, from one command that resumes:
+# make study NAME=seed000-static [ARGS="protocols=ours variants=mindagger,dagger seeds=0,1"]
+# (records and page in docs/results/, runs under runs/studies/; docs/results/README.md)
+NAME ?=
+study: $(STAMP)
+	$(PY) -m pipeline study $(NAME) $(ARGS)
 
 show: $(STAMP)
 	$(PY) -m envs.show $(LAYOUT)

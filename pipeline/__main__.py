@@ -5,6 +5,8 @@
     python -m pipeline eval RUN=runs/<dir> [suite=... textures=... episodes=... layouts=...
                                             video=true|PATH.mp4 episodes_csv=PATH.csv] [--json]
     python -m pipeline compare [RUN=runs/<study dir>] [key=value ...]
+    python -m pipeline study NAME [protocols=paper,ours] [variants=a,b] [seeds=0,1,2]
+                                  [results=docs/results] [runs=runs/studies] [key=value ...]
     python -m pipeline robustness RUN=runs/<dir> [fenet=PATH] [layouts=N] [workers=2]
 
 ``RUN=<dir>`` names an existing run directory on every command (a study's folder for
@@ -72,6 +74,15 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
                              "level=0.5; "
                              "other options (key=value) as for train, given to every run")
     compare.add_argument("options", nargs="*", help="key=value options, e.g. minutes=10 seeds=0,1")
+    study = sub.add_parser("study", help="a paper's table under its own protocol and ours: "
+                           "train what the study's records lack, evaluate, write "
+                           "docs/results/<NAME>.md", epilog="protocols=, variants=, seeds= "
+                           "(default: all of the study's), results=DIR (records and page; "
+                           "docs/results), runs=DIR (run directories; runs/studies), layouts=N "
+                           "(each evaluation's first N layouts: quick checks); other key=value "
+                           "options go to every run and are recorded")
+    study.add_argument("name", help="the study, e.g. seed000-static (pipeline.studies.catalogue)")
+    study.add_argument("options", nargs="*", help="key=value options")
     robust = sub.add_parser("robustness", help="seed 002's Tables 4.3-4.6 for a buzz-wire run: "
                             "wires completed with estimated features, feature noise, Gaussian "
                             "and motion blur", epilog="RUN=<run dir> and, optionally, fenet=PATH "
@@ -139,6 +150,13 @@ def _command(args) -> int:
         options = compare_options(overrides)  # every run is checked before any trains
         _RESUME["command"] = "the same command (finished runs are kept)"
         print(f"comparison: {compare(overrides, **options)}", file=sys.stderr)
+        return 0
+    if args.command == "study":
+        from pipeline.studies.runner import main_study
+
+        _RESUME["command"] = "the same command (recorded runs are kept)"
+        command = " ".join(["python -m pipeline study", args.name, *args.options])
+        print(f"study page: {main_study(args.name, overrides, command)}", file=sys.stderr)
         return 0
     run = _open_run(args, overrides)
     print(f"run directory: {run.path}", file=sys.stderr)

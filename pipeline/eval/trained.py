@@ -7,17 +7,18 @@ from pipeline.build import networks, parts
 from pipeline.worlds import hooks
 
 
-def evaluate_run(run, video_path=None, records: list | None = None) -> dict:
+def evaluate_run(run, video_path=None, records: list | None = None, weights_file=None) -> dict:
     """Drive the ``policy.pt`` of ``run`` (a :class:`pipeline.runs.rundir.RunDir` read with the
     evaluation's options) on its config's test suite and textures; returns the evaluation's
     metrics (:func:`pipeline.eval.session.evaluate_policy`) with ``run``, ``suite`` and
     ``textures``. A ``records`` list receives one row per episode
-    (:func:`pipeline.eval.session.episode_record`)."""
+    (:func:`pipeline.eval.session.episode_record`). ``weights_file``: one of the run's kept
+    ``weights/eval-NNN.pt`` instead of its ``policy.pt``."""
     from pipeline.eval.session import evaluate_policy
     from pipeline.eval.spec import evaluation_spec
 
     hooks(run.config).check_trained(run.config)
-    payload = run.load_policy()
+    payload = run.load_policy(weights_file)
     network = networks.build_network(payload["network"], payload["network_options"])
     network.load_state_dict(payload["state_dict"])
     weights = parts.PolicyFactory(run.config, "eval").wrap(network).state_dict()

@@ -58,6 +58,19 @@ def learner_device(cfg) -> tuple[torch.device, object]:
     return torch.device("cuda", gpus.devices[0]), gpus
 
 
+def budget_fraction(config, counters: dict, elapsed: float) -> float:
+    """How much of ``config``'s budget ``counters`` (and ``elapsed`` seconds) spent, in [0, 1]:
+    the largest share over the budgets set."""
+    b, c = config.budget, counters
+    shares = [elapsed / (60 * b.minutes) if b.minutes else 0.0,
+              c["learner_updates"] / b.learner_updates if b.learner_updates else 0.0]
+    if config.family == "imitation" and b.agent_runs:
+        shares.append(c["agent_runs"] / b.agent_runs)
+    if config.family == "rl" and b.frames:
+        shares.append(c["frames"] / b.frames)
+    return min(1.0, max(shares))
+
+
 class RunningMeans:
     """Means of scalars since the last :meth:`take` (what a row or a log line reports)."""
 
@@ -165,14 +178,7 @@ class Harness:
 
     def budget_fraction(self) -> float:
         """How much of the budget is spent, in [0, 1]: the largest share over those set."""
-        b, c = self.config.budget, self.counters
-        shares = [self.elapsed() / (60 * b.minutes) if b.minutes else 0.0,
-                  c["learner_updates"] / b.learner_updates if b.learner_updates else 0.0]
-        if self.config.family == "imitation" and b.agent_runs:
-            shares.append(c["agent_runs"] / b.agent_runs)
-        if self.config.family == "rl" and b.frames:
-            shares.append(c["frames"] / b.frames)
-        return min(1.0, max(shares))
+        return budget_fraction(self.config, self.counters, self.elapsed())
 
     def done(self) -> bool:
         """The budget is spent, or a stop was asked (SIGINT, SIGTERM: :mod:`pipeline.runs.stop`)."""
@@ -287,7 +293,9 @@ class Harness:
         self.counters["evaluations"] = index + 1
         self._last_eval = self._submitted = time.monotonic()
         self._last_eval_updates = self.counters["learner_updates"]
-        self._checkpoint_or_stop()
+        self._checkpoint_or_stop()  # policy.pt now holds the weights this evaluation scores
+        if self.config.eval.keep_weights:
+            self.run.keep_policy(index)
         return tag, video
 
     def _submit_evaluation(self) -> bool:

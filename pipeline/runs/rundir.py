@@ -157,13 +157,27 @@ class RunDir:
              "network_options": options, "state_dict": state_dict,
              "config": self.config.to_dict(), **extra}))
 
-    def load_policy(self) -> dict:
-        if not self.policy_path.exists():
-            raise ConfigError(f"{self.policy_path} does not exist: the run saved no policy yet "
+    def keep_policy(self, index: int) -> Path:
+        """A copy of ``policy.pt`` as ``weights/eval-<index>.pt`` (``eval.keep_weights``)."""
+        out = self.path / "weights" / f"eval-{index:03d}.pt"
+        out.parent.mkdir(exist_ok=True)
+        write_atomic(out, self.policy_path.read_bytes())
+        return out
+
+    def kept_policies(self) -> dict[int, Path]:
+        """``{evaluation index: weights file}`` of the weights ``eval.keep_weights`` kept."""
+        return {int(p.stem.split("-")[1]): p
+                for p in sorted((self.path / "weights").glob("eval-[0-9][0-9][0-9].pt"))}
+
+    def load_policy(self, path: Path | None = None) -> dict:
+        """``policy.pt`` (or a kept ``weights/eval-NNN.pt``), checked to be one."""
+        path = Path(path) if path is not None else self.policy_path
+        if not path.exists():
+            raise ConfigError(f"{path} does not exist: the run saved no policy yet "
                               "(it is written at each evaluation and at the end)")
-        payload = _load(self.policy_path, "RUN", "resume the run to write it again")
+        payload = _load(path, "RUN", "resume the run to write it again")
         if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
-            raise ConfigError(f"{self.policy_path} is not a {POLICY_FORMAT} file; resume the "
+            raise ConfigError(f"{path} is not a {POLICY_FORMAT} file; resume the "
                               "run to write it again")
         return payload
 

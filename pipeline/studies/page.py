@@ -1,0 +1,323 @@
+"""A study's results page, ``<results>/<study>.md``, and its figures, written from the study's
+records alone (:mod:`pipeline.studies.records`): every number on the page is read from a run's
+own files, so a page can be checked against them and rewritten at any time.
+
+Per protocol: each variant's held-out success per evaluation (pooled episodes with their Wilson
+interval, and per seed), the states its dataset kept and its nodes saw, the share of DAgger's,
+learner updates, minutes and CPU-minutes; whether MinDagger's interval lies above, overlaps or
+lies below DAgger's and each next variant's; the curves. Then the paper's claims beside them,
+the runs (date, commit, host; the slow ones named) and what is not run yet.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from envs.evaluation import wilson_interval
+from pipeline.reporting import seeds as stats
+from pipeline.runs.files import read_metrics, write_atomic
+from pipeline.studies import records
+from pipeline.studies.spec import StudySpec, protocol_options
+
+
+@dataclass
+class Record:
+    """What one finished (protocol, variant, seed) left: its files, read."""
+
+    protocol: str
+    variant: str
+    seed: int
+    path: Path
+    metrics: dict
+    evals: dict
+    host: dict
+    curve: dict = field(default_factory=dict)
+
+    def last(self, column: str) -> float:
+        values = self.metrics.get(column)
+        return float(values[-1]) if values is not None and len(values) else math.nan
+
+    def minutes(self, what: str = "train") -> float:
+        return sum(p["wall_minutes"] for p in self.host.get("parts", []) if p["what"] == what)
+
+    def cpu_minutes(self) -> float:
+        return sum(p["cpu_minutes"] for p in self.host.get("parts", []))
+
+
+def load_records(spec: StudySpec, results: Path) -> dict:
+    """``{(protocol, variant, seed): Record}`` of every complete record of the study."""
+    out = {}
+    for p in spec.protocols:
+        for v in spec.variants:
+            for path in sorted((Path(results) / spec.name / p.name).glob(f"{v.name}-seed*")):
+                seed = path.name.rpartition("-seed")[2]
+                if not seed.isdigit() or not records.is_complete(path, spec.record_files(v.name)):
+                    continue
+                curve = path / "curve.json"
+                out[(p.name, v.name, int(seed))] = Record(
+                    p.name, v.name, int(seed), path, read_metrics(path / "metrics.csv"),
+                    {e.name: json.loads((path / e.file).read_text()) for e in spec.evaluations},
+                    records.read_host(path),
+                    json.loads(curve.read_text()) if curve.exists() else {})
+    return out
+
+
+def pooled(recs, evaluation: str) -> tuple[int, int, float, float]:
+    k = sum(int(round(r.evals[evaluation]["successes"])) for r in recs)
+    n = sum(int(r.evals[evaluation]["episodes"]) for r in recs)
+    lo, hi = wilson_interval(k, n) if n else (math.nan, math.nan)
+    return k, n, lo, hi
+
+
+def fmt_pooled(k: int, n: int, lo: float, hi: float) -> str:
+    return f"{k}/{n}, {100 * k / n:.1f} % ({100 * lo:.1f}–{100 * hi:.1f} %)" if n else "n/a"
+
+
+def compare_intervals(a: tuple, b: tuple) -> str:
+    """'above', 'below' or 'overlaps' for pooled intervals ``a`` against ``b``."""
+    (_, _, alo, ahi), (_, _, blo, bhi) = a, b
+    return "above" if alo > bhi else "below" if ahi < blo else "overlaps"
+
+
+def by_variant(spec: StudySpec, recs: dict, protocol: str) -> dict:
+    """``{variant: [Record, ...]}`` (seed order) of one protocol; variants with none left out."""
+    out = {}
+    for v in spec.variants:
+        mine = [recs[k] for k in sorted(recs) if k[0] == protocol and k[1] == v.name]
+        if mine:
+            out[v.name] = mine
+    return out
+
+
+def variant_table(spec: StudySpec, groups: dict) -> str:
+    evals = [e.name for e in spec.evaluations]
+    head = ["variant", "seeds"] + [f"{e}: pooled (95 % Wilson)" for e in evals] + [
+        f"per seed ({evals[0]})", "states kept", "states seen", "kept ÷ seen",
+        "states ÷ DAgger's", "learner updates", "agent runs", "train minutes",
+        "CPU-minutes (all seeds)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * 2 + "---:|" * (len(head) - 2)]
+    dagger = [r.last("dataset_size") for r in groups.get("dagger", [])]
+    for name, recs in groups.items():
+        kept = [r.last("dataset_size") for r in recs]
+        seen = [r.last("states_seen") for r in recs]
+        share = "—" if name == "dagger" or not dagger else stats.fmt_interval(
+            *stats.ratio_interval(kept, dagger), scale=100, digits=1) + " %"
+        cells = [name, ", ".join(str(r.seed) for r in recs)]
+        cells += [fmt_pooled(*pooled(recs, e)) for e in evals]
+        cells += [", ".join(f"{int(round(r.evals[evals[0]]['successes']))}/"
+                            f"{int(r.evals[evals[0]]['episodes'])}" for r in recs),
+                  stats.fmt_interval(*stats.mean_interval(kept)),
+                  stats.fmt_interval(*stats.mean_interval(seen)),
+                  stats.fmt_interval(*stats.mean_interval([k / s for k, s in zip(kept, seen)
+                                                           if s]), scale=100, digits=1) + " %",
+                  share,
+                  stats.fmt_interval(*stats.mean_interval([r.last("learner_updates")
+                                                           for r in recs])),
+                  stats.fmt_interval(*stats.mean_interval([r.last("agent_runs") for r in recs])),
+                  stats.fmt_interval(*stats.mean_interval([r.minutes() for r in recs]),
+                                     digits=1),
+                  f"{sum(r.cpu_minutes() for r in recs):,.0f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def ordering(spec: StudySpec, groups: dict) -> str:
+    """Each variant's pooled interval (first evaluation) against the next one's, in the
+    study's order of variants."""
+    e = spec.evaluations[0].name
+    names = [v.name for v in spec.variants if v.name in groups]
+    if len(names) < 2:
+        return ""
+    parts = [f"`{a}` {compare_intervals(pooled(groups[a], e), pooled(groups[b], e))} `{b}`"
+             for a, b in zip(names, names[1:])]
+    return (f"Pooled intervals on {e}, each variant against the next: " + "; ".join(parts) +
+            " ('overlaps' = no difference measured).\n")
+
+
+def time_to_levels(spec: StudySpec, groups: dict) -> str:
+    """Minutes until the curve (kept weights scored on the first evaluation) first reached each
+    level: per seed, and the mean of the seeds that reached it with its t-interval."""
+    names = [n for n in spec.curve if n in groups and all(r.curve for r in groups[n])]
+    if not names:
+        return ""
+    e = spec.evaluations[0]
+    head = ["variant", "seeds"] + [f"minutes to {level:.0%} (mean of those that reached it)"
+                                   for level in spec.levels] + ["per seed"]
+    lines = [f"Success on {e.name} (`{e.suite}`) of the weights kept at each in-run evaluation, "
+             "scored after the run:\n", "| " + " | ".join(head) + " |",
+             "|---|---|" + "---:|" * len(spec.levels) + "---|"]
+    for name in names:
+        recs, cells = groups[name], [name, ", ".join(str(r.seed) for r in groups[name])]
+        firsts = {level: [first_minute(r.curve, level) for r in recs] for level in spec.levels}
+        for level in spec.levels:
+            reached = [m for m in firsts[level] if math.isfinite(m)]
+            cells.append(f"{stats.fmt_interval(*stats.mean_interval(reached), digits=1)} "
+                         f"({len(reached)}/{len(recs)} reached)")
+        cells.append("; ".join(f"seed {r.seed}: " + ", ".join(
+            f"{p['successes']}/{p['episodes']} at {_minutes(p):.1f}" for p in r.curve["points"])
+            for r in recs))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _minutes(point: dict) -> float:
+    """A curve point's minutes (NaN in the reproducible mode, which keeps no clock)."""
+    return math.nan if point["minutes"] is None else float(point["minutes"])
+
+
+def first_minute(curve: dict, level: float) -> float:
+    points = curve.get("points", [])
+    return stats.first_reaching([_minutes(p) for p in points],
+                                [p["successes"] / p["episodes"] for p in points], level)
+
+
+def draw_figures(spec: StudySpec, groups: dict, protocol: str, folder: Path) -> list[Path]:
+    from pipeline.studies.compare import draw_bands
+
+    out = [draw_bands({n: [(r.metrics["dataset_size"], r.metrics["success"]) for r in recs
+                           if "success" in r.metrics] for n, recs in groups.items()},
+                      folder / f"{protocol}-states.png", "dataset_size",
+                      max(len(r) for r in groups.values()))]
+    curves = {n: [([_minutes(p) for p in r.curve["points"]],
+                   [p["successes"] / p["episodes"] for p in r.curve["points"]])
+                  for r in groups[n] if r.curve] for n in spec.curve if n in groups}
+    if any(math.isfinite(m) for runs in curves.values() for x, _ in runs for m in x):
+        out.append(draw_minutes({n: c for n, c in curves.items() if c},
+                                folder / f"{protocol}-minutes.png", spec))
+    return out
+
+
+def draw_minutes(curves: dict, out_png: Path, spec: StudySpec) -> Path:
+    from pipeline.reporting.figures import WIDTH
+    from pipeline.reporting.plot import Series, canvas, draw_panel, save_png
+
+    series = []
+    for name, runs in curves.items():
+        grid, mean, lo, hi = stats.banded(runs)
+        series.append(Series(name, grid, mean, lo.clip(0, 1), hi.clip(0, 1)))
+    image = canvas(WIDTH, 420)
+    e = spec.evaluations[0]
+    draw_panel(image, (0, 0, WIDTH, 420), series, xlabel="wall-clock minutes of the run",
+               ylabel="success", ylim=(0.0, 1.0),
+               title=f"success on {e.suite} vs minutes: mean of the seeds, 95 % band")
+    return save_png(out_png, image)
+
+
+def protocol_table(spec: StudySpec) -> str:
+    """The options each protocol sets, per option (what makes the protocols differ)."""
+    keys, rows = {}, []
+    for p in spec.protocols:
+        for v in spec.variants:
+            for key, value in protocol_options(spec, p, v).items():
+                keys.setdefault(key, {}).setdefault(p.name, set()).add(
+                    f"{v.name}: {value!r}" if key in p.per_algo.get(v.algo, {}) else repr(value))
+    head = "| option | " + " | ".join(p.name for p in spec.protocols) + " |"
+    rows = [head, "|---|" + "---|" * len(spec.protocols)]
+    for key, values in keys.items():
+        rows.append(f"| `{key}` | " + " | ".join(
+            ", ".join(sorted(values.get(p.name, {"(preset)"}))) for p in spec.protocols) + " |")
+    chosen = [f"- `{key}`: {why}" for p in spec.protocols for key, why in p.choices.items()]
+    every = ", ".join(f"`{k}={v}`" for k, v in spec.options.items())
+    return ("\n".join(rows) + "\n\n" + (f"Every run of both: {every}.\n\n" if every else "") +
+            ("Where the paper leaves a value open:\n\n" + "\n".join(chosen) + "\n"
+             if chosen else ""))
+
+
+def headline(spec: StudySpec, recs: dict) -> str:
+    """The README's row for this study: MinDagger against DAgger under ``ours``, first
+    evaluation ('' when either has no record yet)."""
+    groups = by_variant(spec, recs, "ours")
+    if not spec.headline or not {"mindagger", "dagger"} <= set(groups):
+        return ""
+    e, (m, d) = spec.evaluations[0], (groups["mindagger"], groups["dagger"])
+    a, b = pooled(m, e.name), pooled(d, e.name)
+    share = stats.ratio_interval([r.last("dataset_size") for r in m],
+                                 [r.last("dataset_size") for r in d])[0]
+    verdict = {"above": "MinDagger above", "below": "MinDagger below",
+               "overlaps": "no difference measured"}[compare_intervals(a, b)]
+    return (f"our protocol, {len(m)} and {len(d)} seed(s): `mindagger` {fmt_pooled(*a)} on "
+            f"`{e.suite}` with {100 * share:.1f} % of DAgger's states, `dagger` "
+            f"{fmt_pooled(*b)}: {verdict}")
+
+
+def runs_table(spec: StudySpec, recs: dict) -> str:
+    lines = ["| run | trained | commit | host | learner updates | train minutes | CPU-minutes |",
+             "|---|---|---|---|---:|---:|---:|"]
+    for key in sorted(recs):
+        r = recs[key]
+        started = next((p["started"] for p in r.host.get("parts", []) if p["what"] == "train"),
+                       "?")
+        lines.append(f"| {r.protocol}/{r.variant}-seed{r.seed} | {started} | "
+                     f"{r.host.get('commit', '?')} | {r.host.get('host', '?')} | "
+                     f"{r.last('learner_updates'):,.0f} | {r.minutes():.1f} | "
+                     f"{r.cpu_minutes():.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def slow_notice(spec: StudySpec, recs: dict) -> str:
+    out = []
+    for p in spec.protocols:
+        summaries = {}
+        for name, group in by_variant(spec, recs, p.name).items():
+            summaries[name] = stats.VariantSummary(name, [stats.SeedResult(
+                r.seed, 0, 0, updates=r.last("learner_updates")) for r in group])
+        out += [f"{p.name}/{n} seed {s}: {u:,.0f} learner updates, {100 * u / m:.0f} % of its "
+                f"variant's median" for n, s, u, m in stats.slow_runs(summaries)]
+    if not out:
+        return ("No run ended below 70 % of its variant's median learner updates (none is "
+                "named slow).\n")
+    return ("Slow runs (the host gave them fewer learner updates than their siblings: delete "
+            "the record and the run and give the command again to redo one): " +
+            "; ".join(out) + ".\n")
+
+
+def missing(spec: StudySpec, recs: dict) -> str:
+    todo = [f"{p.name}/{v.name}-seed{s}" for s in spec.seeds for p in spec.protocols
+            for v in spec.variants if (p.name, v.name, s) not in recs]
+    return ("Not run yet: " + ", ".join(todo) + ".\n") if todo else "Every run is recorded.\n"
+
+
+def write_page(spec: StudySpec, results: Path, command: str = "") -> Path:
+    """Write ``<results>/<spec.name>.md`` and its figures from the study's records."""
+    results = Path(results)
+    recs = load_records(spec, results)
+    folder = results / spec.name
+    line = headline(spec, recs)
+    parts = [f"# {spec.title}\n",
+             f"Written by `{command or 'make study NAME=' + spec.name}` on "
+             f"{time.strftime('%Y-%m-%d %H:%M %Z')}, commit {records.commit() or '?'}, host "
+             f"{platform.node()} ({os.cpu_count()} cores), from the records in "
+             f"[{spec.name}/]({spec.name}/) (each run's config.json, metrics.csv, final "
+             "evaluations, episodes, curve and host.json). Success counts are pooled episodes "
+             "with their 95 % Wilson interval; other figures are the mean over seeds with the "
+             "95 % t-interval of the mean. Minutes are wall-clock; CPU-minutes are the host's "
+             "busy CPU time while a run trained, was evaluated and its curve scored.\n",
+             (f"**Headline:** {line}\n" if line else ""),
+             "## The protocols\n", protocol_table(spec)]
+    for p in spec.protocols:
+        groups = by_variant(spec, recs, p.name)
+        parts.append(f"## Protocol `{p.name}`: {p.summary}\n")
+        if not groups:
+            parts.append("No run recorded yet.\n")
+            continue
+        parts += [variant_table(spec, groups), ordering(spec, groups),
+                  time_to_levels(spec, groups)]
+        figures = draw_figures(spec, groups, p.name, folder)
+        parts += [f"![{f.stem}]({spec.name}/{f.name})\n" for f in figures]
+        parts.append("In-training success (the in-run evaluations on `course-test`'s courses) "
+                     "against the states in the dataset; success against minutes from the "
+                     "kept weights.\n")
+    parts += ["## What the paper says beside it\n",
+              "\n".join(f"- {c.text} ({c.where})" for c in spec.paper) + "\n",
+              "## The runs\n", runs_table(spec, recs), slow_notice(spec, recs),
+              missing(spec, recs)]
+    page = results / f"{spec.name}.md"
+    results.mkdir(parents=True, exist_ok=True)
+    write_atomic(page, "\n".join(x for x in parts if x).encode())
+    return page

@@ -1,0 +1,124 @@
+"""``make study NAME=...``: a paper's table under its protocol and ours, from records that a
+rerun reads back; the page's numbers are the runs' own."""
+
+import json
+import re
+
+import pytest
+
+from pipeline.config.errors import ConfigError
+from pipeline.studies import runner
+from pipeline.studies.catalogue import CATALOGUE, study_spec
+from pipeline.studies.compare import _leaves
+from pipeline.studies.headline import page_headline, update_readme
+from pipeline.studies.seed000 import STATIC
+from pipeline.studies.spec import protocol_options, run_config
+
+TINY = {"deterministic": "true", "budget.minutes": "0", "budget.learner_updates": "20",
+        "budget.agent_runs": "0", "world.image_size": "16,32", "replay.min_size": "16",
+        "eval.every_updates": "10", "eval.layouts": "1", "world.time_limit": "3",
+        "log.every_updates": "5"}
+
+
+@pytest.mark.parametrize("name", sorted(CATALOGUE))
+def test_paper_and_ours_differ_exactly_by_the_options_the_protocol_names(name):
+    spec = study_spec(name)
+    for v in spec.variants:
+        ours = _leaves(run_config(spec, "ours", v.name, 0))
+        paper = _leaves(run_config(spec, "paper", v.name, 0))
+        named = protocol_options(spec, spec.protocol("paper"), v)
+        differ = {k for k in paper if paper[k] != ours[k]}
+        assert differ <= set(named), (v.name, differ - set(named))
+        for key, value in named.items():  # each named option takes its value in the run
+            assert paper[key] == (tuple(value) if isinstance(value, list) else value), key
+        assert differ == {k for k in named if named[k] != ours[k]}
+
+
+def test_the_paper_protocol_is_seed_000_as_written():
+    paper = STATIC.protocol("paper")
+    m = _leaves(run_config(STATIC, "paper", "mindagger", 0))
+    assert (m["net.compass"], m["world.train_suite"], m["world.spawn_anywhere"]) == (
+        False, "course-train", 0.0)
+    assert (m["schedule.alpha_decay"], m["replay.keep_margin"], m["world.image_size"]) == (
+        0.975, 0.0, (120, 160))
+    d = _leaves(run_config(STATIC, "paper", "dagger", 0))  # DAgger: alpha's mixture per pass
+    assert d["schedule.beta0"] == 1.0 and abs(d["schedule.beta_decay"] ** 20 - 0.975) < 1e-12
+    assert not STATIC.protocol("ours").options and paper.choices
+
+
+def test_unknown_names_are_refused_naming_the_known_ones():
+    with pytest.raises(ConfigError, match="seed000-static"):
+        study_spec("seed000")
+    with pytest.raises(ConfigError, match="paper, ours"):
+        run_config(STATIC, "theirs", "mindagger", 0)
+    with pytest.raises(ConfigError, match="layouts"):
+        runner.study_options({"layouts": "all"})
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    base = tmp_path_factory.mktemp("study")
+    kwargs = dict(protocols=("ours",), variants=("mindagger", "dagger"), seeds=(0, 1),
+                  extra=dict(TINY), results=base / "results", runs=base / "runs", layouts=2)
+    page = runner.run_study(STATIC, **kwargs)
+    return page, kwargs, base
+
+
+def _row(page: str, variant: str) -> list[str]:
+    line = next(l for l in page.splitlines() if l.startswith(f"| {variant} |"))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def test_a_tiny_study_writes_the_runs_own_numbers(tiny_study):
+    page_path, kwargs, base = tiny_study
+    page = page_path.read_text()
+    for variant in ("mindagger", "dagger"):
+        runs = [base / "runs" / "seed000-static" / "ours" / f"{variant}-seed{s}" for s in (0, 1)]
+        finals = [json.loads((r / "final-eval-held-out-courses.json").read_text()) for r in runs]
+        k = sum(int(f["successes"]) for f in finals)
+        n = sum(int(f["episodes"]) for f in finals)
+        cells = _row(page, variant)
+        assert cells[1] == "0, 1" and cells[2].startswith(f"{k}/{n},") and n == 4
+        assert cells[3] == ", ".join(f"{int(f['successes'])}/{int(f['episodes'])}" for f in finals)
+        kept = [int(r.joinpath("metrics.csv").read_text().splitlines()[-1].split(",")[
+            r.joinpath("metrics.csv").read_text().splitlines()[0].split(",").index(
+                "dataset_size")]) for r in runs]
+        assert cells[4].split(" ")[0] == f"{sum(kept) / 2:,.0f}"
+        curve = json.loads((runs[0] / "curve.json").read_text())
+        assert len(curve["points"]) == len(list((runs[0] / "weights").glob("eval-*.pt"))) >= 2
+        assert [p["episodes"] for p in curve["points"]] == [2] * len(curve["points"])
+    assert "**Headline:** our protocol, 2 and 2 seed(s): `mindagger`" in page
+    assert "Not run yet: paper/mindagger-seed0" in page and "ours/mindagger-seed2" in page
+    assert (page_path.parent / "seed000-static" / "ours-states.png").stat().st_size > 1000
+
+
+def test_a_rerun_trains_nothing_and_a_changed_option_is_refused(tiny_study, monkeypatch):
+    page_path, kwargs, base = tiny_study
+    records = base / "results" / "seed000-static" / "ours"
+    before = {p: p.stat().st_mtime_ns for p in records.rglob("*")}
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a recorded run was trained again")
+
+    monkeypatch.setattr(runner, "_train", no_training)
+    monkeypatch.setattr(runner, "_evaluate", no_training)
+    assert runner.run_study(STATIC, **kwargs) == page_path
+    assert {p: p.stat().st_mtime_ns for p in records.rglob("*")} == before
+    changed = {**kwargs, "extra": {**TINY, "optim.lr": "0.01"}}
+    with pytest.raises(ConfigError, match="optim.lr"):
+        runner.run_study(STATIC, **changed)
+
+
+def test_the_readme_row_is_rewritten_from_the_page(tiny_study, tmp_path):
+    page_path = tiny_study[0]
+    readme = tmp_path / "README.md"
+    readme.write_text("| seed system | ours | the paper's |\n|---|---|---|\n"
+                      "| 000, MinDagger in the mazes ([results](old.md)) | old | theirs |\n")
+    (tmp_path / "docs").mkdir()
+    page = tmp_path / "docs" / "seed000-static.md"
+    page.write_text(page_path.read_text())
+    assert update_readme(readme, "000, MinDagger in the mazes", page)
+    row = readme.read_text().splitlines()[-1]
+    assert row == (f"| 000, MinDagger in the mazes ([results](docs/seed000-static.md)) | "
+                   f"{page_headline(page)} | theirs |")
+    assert re.search(r"`mindagger` \d+/4", row)
