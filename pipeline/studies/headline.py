@@ -10,16 +10,18 @@ from pathlib import Path
 
 from pipeline.runs.files import write_atomic
 
-HEADLINE = re.compile(r"^\*\*Headline:\*\* (.+)$", re.M)
+#: The page's headline: the paragraph that begins with it (its lines joined).
+HEADLINE = re.compile(r"^\*\*Headline:\*\* (.+?)(?:\n\s*\n|\Z)", re.M | re.S)
 #: A row of the README's results table: | seed system ([results](link)) | ours | the paper's |
 ROW = re.compile(r"^\| (?P<label>[^|]*?) \(\[results\]\((?P<link>[^)]+)\)\) \| (?P<ours>[^|]*) \|"
                  r"(?P<paper>[^|]*)\|$", re.M)
 
 
 def page_headline(page: Path) -> str:
-    """The text of a page's ``**Headline:**`` line ('' when it has none)."""
+    """The text of a page's ``**Headline:**`` paragraph, its lines joined ('' when it has
+    none)."""
     match = HEADLINE.search(Path(page).read_text()) if Path(page).exists() else None
-    return match.group(1).strip() if match else ""
+    return " ".join(match.group(1).split()) if match else ""
 
 
 def readme_rows(readme: Path) -> list[dict]:

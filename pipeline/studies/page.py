@@ -106,7 +106,7 @@ def variant_table(spec: StudySpec, groups: dict) -> str:
     for name, recs in groups.items():
         kept = [r.last("dataset_size") for r in recs]
         seen = [r.last("states_seen") for r in recs]
-        share = "—" if name == "dagger" or not dagger else stats.fmt_interval(
+        share = "—" if name == "dagger" else "n/a" if not dagger else stats.fmt_interval(
             *stats.ratio_interval(kept, dagger), scale=100, digits=1) + " %"
         cells = [name, ", ".join(str(r.seed) for r in recs)]
         cells += [fmt_pooled(*pooled(recs, e)) for e in evals]
@@ -150,7 +150,8 @@ def time_to_levels(spec: StudySpec, groups: dict) -> str:
     head = ["variant", "seeds"] + [f"minutes to {level:.0%} (mean of those that reached it)"
                                    for level in spec.levels] + ["per seed"]
     lines = [f"Success on {e.name} (`{e.suite}`) of the weights kept at each in-run evaluation, "
-             "scored after the run:\n", "| " + " | ".join(head) + " |",
+             "scored after the run; minutes to a level are those of the first kept evaluation "
+             "at or above it (one every `eval.every_minutes`):\n", "| " + " | ".join(head) + " |",
              "|---|---|" + "---:|" * len(spec.levels) + "---|"]
     for name in names:
         recs, cells = groups[name], [name, ", ".join(str(r.seed) for r in groups[name])]
@@ -160,7 +161,7 @@ def time_to_levels(spec: StudySpec, groups: dict) -> str:
             cells.append(f"{stats.fmt_interval(*stats.mean_interval(reached), digits=1)} "
                          f"({len(reached)}/{len(recs)} reached)")
         cells.append("; ".join(f"seed {r.seed}: " + ", ".join(
-            f"{p['successes']}/{p['episodes']} at {_minutes(p):.1f}" for p in r.curve["points"])
+            f"{p['successes']}/{p['episodes']} at {_when(p)}" for p in r.curve["points"])
             for r in recs))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -169,6 +170,13 @@ def time_to_levels(spec: StudySpec, groups: dict) -> str:
 def _minutes(point: dict) -> float:
     """A curve point's minutes (NaN in the reproducible mode, which keeps no clock)."""
     return math.nan if point["minutes"] is None else float(point["minutes"])
+
+
+def _when(point: dict) -> str:
+    """'2.5 min', or the learner update where the reproducible mode kept no clock."""
+    minutes = _minutes(point)
+    return f"{minutes:.1f} min" if math.isfinite(minutes) else \
+        f"update {point['learner_updates']:,.0f}"
 
 
 def first_minute(curve: dict, level: float) -> float:
@@ -210,23 +218,39 @@ def draw_minutes(curves: dict, out_png: Path, spec: StudySpec) -> Path:
 
 
 def protocol_table(spec: StudySpec) -> str:
-    """The options each protocol sets, per option (what makes the protocols differ)."""
-    keys, rows = {}, []
+    """Each option a protocol names, with the value every protocol's runs have for it (per
+    variant where they differ): what makes the protocols differ, read from the configs."""
+    from pipeline.studies.compare import _leaves
+    from pipeline.studies.spec import run_config
+
+    leaves = {(p.name, v.name): _leaves(run_config(spec, p.name, v.name, spec.seeds[0]))
+              for p in spec.protocols for v in spec.variants}
+    named = {}
     for p in spec.protocols:
         for v in spec.variants:
-            for key, value in protocol_options(spec, p, v).items():
-                keys.setdefault(key, {}).setdefault(p.name, set()).add(
-                    f"{v.name}: {value!r}" if key in p.per_algo.get(v.algo, {}) else repr(value))
-    head = "| option | " + " | ".join(p.name for p in spec.protocols) + " |"
-    rows = [head, "|---|" + "---|" * len(spec.protocols)]
-    for key, values in keys.items():
-        rows.append(f"| `{key}` | " + " | ".join(
-            ", ".join(sorted(values.get(p.name, {"(preset)"}))) for p in spec.protocols) + " |")
+            for key in protocol_options(spec, p, v):
+                named.setdefault(key, set()).add(v.name)
+    rows = ["| option | " + " | ".join(f"`{p.name}`" for p in spec.protocols) + " |",
+            "|---|" + "---|" * len(spec.protocols)]
+    for key, names in named.items():
+        cells = [_values({n: leaves[(p.name, n)][key] for n in sorted(names)})
+                 for p in spec.protocols]
+        if len(set(cells)) == 1:
+            cells[-1] += " (the same)"
+        rows.append(f"| `{key}` | " + " | ".join(cells) + " |")
     chosen = [f"- `{key}`: {why}" for p in spec.protocols for key, why in p.choices.items()]
     every = ", ".join(f"`{k}={v}`" for k, v in spec.options.items())
     return ("\n".join(rows) + "\n\n" + (f"Every run of both: {every}.\n\n" if every else "") +
             ("Where the paper leaves a value open:\n\n" + "\n".join(chosen) + "\n"
              if chosen else ""))
+
+
+def _values(per_variant: dict) -> str:
+    """One value when every variant has it, else 'variant: value' for each."""
+    shown = {n: (f"{v:.6g}" if isinstance(v, float) else str(v)) for n, v in per_variant.items()}
+    if len(set(shown.values())) == 1:
+        return next(iter(shown.values()))
+    return "; ".join(f"{n}: {v}" for n, v in shown.items())
 
 
 def headline(spec: StudySpec, recs: dict) -> str:
@@ -244,6 +268,29 @@ def headline(spec: StudySpec, recs: dict) -> str:
     return (f"our protocol, {len(m)} and {len(d)} seed(s): `mindagger` {fmt_pooled(*a)} on "
             f"`{e.suite}` with {100 * share:.1f} % of DAgger's states, `dagger` "
             f"{fmt_pooled(*b)}: {verdict}")
+
+
+def claims_table(spec: StudySpec, recs: dict) -> str:
+    """Each claim of the paper, with what each protocol measured for the variant it names."""
+    e = spec.evaluations[0].name
+    lines = ["| the paper says | where | " + " | ".join(f"`{p.name}` measured"
+                                                     for p in spec.protocols) + " |",
+             "|---|---|" + "---|" * len(spec.protocols)]
+    for c in spec.paper:
+        cells = [c.text, c.where]
+        for p in spec.protocols:
+            groups = by_variant(spec, recs, p.name)
+            cells.append("; ".join(_measured(v, groups[v], e) for v in c.variants
+                                   if v in groups) or "—")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _measured(variant: str, group: list, evaluation: str) -> str:
+    states = stats.mean_interval([r.last("dataset_size") for r in group])
+    seen = stats.mean_interval([r.last("states_seen") for r in group])
+    return (f"`{variant}` {fmt_pooled(*pooled(group, evaluation))}, "
+            f"{stats.fmt_interval(*states)} states kept of {stats.fmt_interval(*seen)} seen")
 
 
 def runs_table(spec: StudySpec, recs: dict) -> str:
@@ -313,8 +360,7 @@ def write_page(spec: StudySpec, results: Path, command: str = "") -> Path:
         parts.append("In-training success (the in-run evaluations on `course-test`'s courses) "
                      "against the states in the dataset; success against minutes from the "
                      "kept weights.\n")
-    parts += ["## What the paper says beside it\n",
-              "\n".join(f"- {c.text} ({c.where})" for c in spec.paper) + "\n",
+    parts += ["## What the paper says beside it\n", claims_table(spec, recs),
               "## The runs\n", runs_table(spec, recs), slow_notice(spec, recs),
               missing(spec, recs)]
     page = results / f"{spec.name}.md"

@@ -66,11 +66,11 @@ STATIC = StudySpec(
     (Evaluation("held-out courses", "course-test-100"),),
     options=_EVERY_RUN, curve=("mindagger", "dagger"),
     paper=(PaperClaim("MinDagger outperforms DAgger while collecting about 17 % of the data "
-                      "DAgger collects", "§5.1, Figure 5", "mindagger"),
+                      "DAgger collects", "§5.1, Figure 5", ("mindagger", "dagger")),
            PaperClaim("MinDagger above Expert MinDagger: letting the network take control "
-                      "helps", "§5.1, Figure 5", "expert-mindagger"),
+                      "helps", "§5.1, Figure 5", ("mindagger", "expert-mindagger")),
            PaperClaim("Deep Active DAgger fails to learn a sufficient policy even after 10 "
-                      "runs through each training maze", "§5.1, Figure 5", "active-dagger"),
+                      "runs through each training maze", "§5.1, Figure 5", ("active-dagger",)),
            PaperClaim("no success rate is printed: Figure 5 plots success, distance to the goal "
                       "and decision accuracy per pass on 10 test mazes", "§5.1")),
     headline="000, MinDagger in the mazes")
@@ -86,10 +86,10 @@ RANDOM = StudySpec(
     options={**_EVERY_RUN, "world.textures": "random"},
     paper=(PaperClaim("only MinDagger reaches the goal in every test maze (after 28 "
                       "iterations); no other method does in under 30", "§5.2, Figure 6",
-                      "mindagger"),
+                      ("mindagger", "dagger", "expert-mindagger")),
            PaperClaim("MinDagger strong with about 60,000 states; DAgger needed more than "
-                      "200,000 before it returned strong results", "§5.2, Figure 8", "dagger"),
+                      "200,000 before it returned strong results", "§5.2, Figure 8", ("mindagger", "dagger")),
            PaperClaim("MinDagger kept under 30 % of the states it visited", "§5.2",
-                      "mindagger"),
+                      ("mindagger",)),
            PaperClaim("Deep Active DAgger collected fewer than 1,000 states in 30 runs and "
-                      "performed poorly", "§5.2, Figure 6", "active-dagger")))
+                      "performed poorly", "§5.2, Figure 6", ("active-dagger",))))

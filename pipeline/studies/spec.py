@@ -62,8 +62,8 @@ class PaperClaim:
 
     text: str
     where: str
-    variant: str = ""
-    """The variant the claim is about ('' for the study as a whole)."""
+    variants: tuple = ()
+    """The variants the claim is about (none: the study as a whole)."""
 
 
 @dataclass(frozen=True)

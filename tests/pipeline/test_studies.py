@@ -122,3 +122,15 @@ def test_the_readme_row_is_rewritten_from_the_page(tiny_study, tmp_path):
     assert row == (f"| 000, MinDagger in the mazes ([results](docs/seed000-static.md)) | "
                    f"{page_headline(page)} | theirs |")
     assert re.search(r"`mindagger` \d+/4", row)
+
+
+def test_every_readme_results_row_is_its_pages_headline():
+    from pathlib import Path
+
+    from pipeline.studies.headline import readme_rows
+
+    root = Path(__file__).resolve().parents[2]
+    rows = readme_rows(root / "README.md")
+    assert [r["label"][:3] for r in rows] == ["000", "001", "002", "003"]  # one per seed
+    for row in rows:
+        assert row["ours"] == page_headline(root / row["link"]), row["link"]
