@@ -10,7 +10,8 @@ search on the hyper-parameter space"), not an exponent.
 
 from __future__ import annotations
 
-from pipeline.studies.spec import Evaluation, PaperClaim, Protocol, StudySpec, StudyVariant
+from pipeline.studies.compare import Variant
+from pipeline.studies.spec import Evaluation, PaperClaim, Protocol, StudySpec
 
 #: Seed 000 decays α once per pass through its 20 training mazes (§5: "t is the number of
 #: times the agent has run through a maze"); with one node our DAgger schedule decays β after
@@ -53,7 +54,7 @@ PAPER = Protocol(
 
 OURS = Protocol("ours", "today's presets (pipeline/config/algorithms.py), nothing changed")
 
-VARIANTS = tuple(StudyVariant(a, a) for a in
+VARIANTS = tuple(Variant(a, a) for a in
                  ("mindagger", "dagger", "expert-mindagger", "active-dagger"))
 
 #: Every run of both studies: the weights of each in-run evaluation are kept (the

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pipeline.config.errors import ConfigError
 from pipeline.config.options import options as option_table
 from pipeline.config.resolve import make_config
+from pipeline.studies.compare import Variant  # one line of a study: name, algo, overrides
 
 
 @dataclass(frozen=True)
@@ -28,15 +29,6 @@ class Protocol:
     """``{algo: {option: value}}``: what this protocol means for one algorithm."""
     choices: dict = field(default_factory=dict)
     """``{option: why}``: values the paper leaves open and this protocol chose (printed)."""
-
-
-@dataclass(frozen=True)
-class StudyVariant:
-    """One line of a study: an algorithm preset and the options that make it this variant."""
-
-    name: str
-    algo: str
-    options: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -95,7 +87,7 @@ class StudySpec:
     def protocol(self, name: str) -> Protocol:
         return _named(self.protocols, name, "protocol", self.name)
 
-    def variant(self, name: str) -> StudyVariant:
+    def variant(self, name: str) -> Variant:
         return _named(self.variants, name, "variant", self.name)
 
 
@@ -112,7 +104,7 @@ def applies(key: str, algo: str) -> bool:
     return algo in option_table()[key][2]
 
 
-def protocol_options(spec: StudySpec, protocol: Protocol, variant: StudyVariant) -> dict:
+def protocol_options(spec: StudySpec, protocol: Protocol, variant: Variant) -> dict:
     """The options ``protocol`` gives ``variant``: those of its ``options`` and ``per_algo``
     that apply to the variant's algorithm (full ``group.leaf`` keys)."""
     table = option_table()
@@ -126,10 +118,10 @@ def protocol_options(spec: StudySpec, protocol: Protocol, variant: StudyVariant)
     return out
 
 
-def run_options(spec: StudySpec, protocol: Protocol, variant: StudyVariant, seed: int,
+def run_options(spec: StudySpec, protocol: Protocol, variant: Variant, seed: int,
                 extra: dict | None = None) -> dict:
     """Every option of one run, in the order they apply (see the module's docstring)."""
-    return {**spec.options, **protocol_options(spec, protocol, variant), **variant.options,
+    return {**spec.options, **protocol_options(spec, protocol, variant), **variant.overrides,
             **(extra or {}), "seed": seed}
 
 

@@ -134,3 +134,11 @@ def test_every_readme_results_row_is_its_pages_headline():
     assert [r["label"][:3] for r in rows] == ["000", "001", "002", "003"]  # one per seed
     for row in rows:
         assert row["ours"] == page_headline(root / row["link"]), row["link"]
+
+
+def test_the_command_line_refuses_an_unknown_study_before_any_work(capsys, tmp_path):
+    from pipeline.__main__ import main
+
+    assert main(["study", "seed000", f"results={tmp_path}"]) == 2
+    assert "seed000-static" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
