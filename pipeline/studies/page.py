@@ -95,6 +95,12 @@ def by_variant(spec: StudySpec, recs: dict, protocol: str) -> dict:
     return out
 
 
+def _interval(values, scale: float = 1.0, digits: int = 0, top: float = math.inf) -> str:
+    """Mean and t-interval of counts, minutes or shares: cut at 0 (and at ``top``)."""
+    mean, lo, hi = stats.mean_interval(values)
+    return stats.fmt_interval(mean, max(lo, 0.0), min(hi, top), scale=scale, digits=digits)
+
+
 def variant_table(spec: StudySpec, groups: dict) -> str:
     evals = [e.name for e in spec.evaluations]
     head = ["variant", "seeds"] + [f"{e}: pooled (95 % Wilson)" for e in evals] + [
@@ -112,16 +118,12 @@ def variant_table(spec: StudySpec, groups: dict) -> str:
         cells += [fmt_pooled(*pooled(recs, e)) for e in evals]
         cells += [", ".join(f"{int(round(r.evals[evals[0]]['successes']))}/"
                             f"{int(r.evals[evals[0]]['episodes'])}" for r in recs),
-                  stats.fmt_interval(*stats.mean_interval(kept)),
-                  stats.fmt_interval(*stats.mean_interval(seen)),
-                  stats.fmt_interval(*stats.mean_interval([k / s for k, s in zip(kept, seen)
-                                                           if s]), scale=100, digits=1) + " %",
+                  _interval(kept), _interval(seen),
+                  _interval([k / s for k, s in zip(kept, seen) if s], 100, 1, 1.0) + " %",
                   share,
-                  stats.fmt_interval(*stats.mean_interval([r.last("learner_updates")
-                                                           for r in recs])),
-                  stats.fmt_interval(*stats.mean_interval([r.last("agent_runs") for r in recs])),
-                  stats.fmt_interval(*stats.mean_interval([r.minutes() for r in recs]),
-                                     digits=1),
+                  _interval([r.last("learner_updates") for r in recs]),
+                  _interval([r.last("agent_runs") for r in recs]),
+                  _interval([r.minutes() for r in recs], digits=1),
                   f"{sum(r.cpu_minutes() for r in recs):,.0f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -158,7 +160,7 @@ def time_to_levels(spec: StudySpec, groups: dict) -> str:
         firsts = {level: [first_minute(r.curve, level) for r in recs] for level in spec.levels}
         for level in spec.levels:
             reached = [m for m in firsts[level] if math.isfinite(m)]
-            cells.append(f"{stats.fmt_interval(*stats.mean_interval(reached), digits=1)} "
+            cells.append(f"{_interval(reached, digits=1)} "
                          f"({len(reached)}/{len(recs)} reached)")
         cells.append("; ".join(f"seed {r.seed}: " + ", ".join(
             f"{p['successes']}/{p['episodes']} at {_when(p)}" for p in r.curve["points"])
@@ -287,10 +289,9 @@ def claims_table(spec: StudySpec, recs: dict) -> str:
 
 
 def _measured(variant: str, group: list, evaluation: str) -> str:
-    states = stats.mean_interval([r.last("dataset_size") for r in group])
-    seen = stats.mean_interval([r.last("states_seen") for r in group])
-    return (f"`{variant}` {fmt_pooled(*pooled(group, evaluation))}, "
-            f"{stats.fmt_interval(*states)} states kept of {stats.fmt_interval(*seen)} seen")
+    states = _interval([r.last("dataset_size") for r in group])
+    seen = _interval([r.last("states_seen") for r in group])
+    return f"`{variant}` {fmt_pooled(*pooled(group, evaluation))}, {states} states kept of {seen} seen"
 
 
 def runs_table(spec: StudySpec, recs: dict) -> str:

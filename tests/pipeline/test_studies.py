@@ -142,3 +142,18 @@ def test_the_command_line_refuses_an_unknown_study_before_any_work(capsys, tmp_p
     assert main(["study", "seed000", f"results={tmp_path}"]) == 2
     assert "seed000-static" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_a_run_counts_as_trained_only_once_its_budget_is_spent(tmp_path):
+    from pipeline.config.resolve import make_config
+    from pipeline.runs.rundir import RunDir
+
+    config = make_config("mindagger", {"budget.minutes": "1", "runs_dir": str(tmp_path),
+                                       "run_name": "cut"})
+    run = RunDir.create(config)
+    assert not runner._trained(run.path)  # nothing written yet
+    counters = {"learner_updates": 10, "agent_runs": 2, "frames": 0}
+    for seconds, trained in ((59.0, False), (60.0, True)):
+        run.save_checkpoint({"policy": {}, "optimiser": {}, "loop_state": {},
+                             "counters": {**counters, "wall_seconds": seconds}})
+        assert runner._trained(run.path) is trained
