@@ -17,6 +17,7 @@ import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
 from pipeline.build import networks
+from pipeline.config.options import ABSENT_MEANS
 from pipeline.config.renamed import RENAMED
 from pipeline.runs.files import read_metrics
 
@@ -51,6 +52,8 @@ def test_the_frozen_presets_name_every_algorithm():
 @pytest.mark.parametrize("name", sorted(FROZEN))
 def test_every_preset_resolves_as_it_did(name):
     now, then = _resolved(name), _renamed(_flat(FROZEN[name]))
+    # an option added since is absent there: it must default to the behaviour 0.1.0 had
+    then = {**{k: ABSENT_MEANS[k] for k in now.keys() - then.keys() if k in ABSENT_MEANS}, **then}
     changed = sorted(k for k in now.keys() | then.keys() if now.get(k, "?") != then.get(k, "?"))
     assert not changed, f"{name}: " + ", ".join(
         f"{k}: {then.get(k, 'absent')!r} -> {now.get(k, 'absent')!r}" for k in changed)
