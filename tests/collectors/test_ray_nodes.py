@@ -47,10 +47,12 @@ def test_ray_nodes_fill_the_dataset_count_runs_take_weights_and_report_a_killed_
         nodes.update_policy_weights_()
         nodes.wait_until(lambda: newest_version(dataset) >= 1, timeout=60)  # weights arrived
         nodes.check()
-        stats = nodes.stats()
-        stored = dataset_runs(dataset)[:1]
         # every run a node stored was counted where the schedule reads (α per pass), and the
-        # learner's copy of the counters holds it
+        # learner's copy of the counters holds it once refreshed (it lags by up to 0.5 s; the
+        # dataset is read first: a node counts a run when it starts it, before storing it)
+        stored = dataset_runs(dataset)[:1]
+        nodes.refresh_runs()
+        stats = nodes.stats()
         assert (torch.tensor(stats["runs"]) >= stored).all() and schedule.runs[0] > 0
         assert stats["states_kept"] <= stats["states_seen"]  # per node, MinDagger's filter ran
         assert sum(stats["states_kept"]) == len(dataset)
