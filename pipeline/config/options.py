@@ -278,10 +278,8 @@ class Eval:
     video: bool = _opt(True, "write an H.264 MP4 of the first episode of each evaluation")
     nice: int = _opt(5, "CPU niceness of the evaluation process (0-19): at nodes.nice it shares "
                      "the nodes' CPU, higher leaves more of it to them", lo=0, hi=19)
-    keep_weights: bool = _opt(False, "keep the weights of every in-run evaluation as "
-                              "weights/eval-NNN.pt (policy.pt's format), to score them on a "
-                              "larger suite after the run (make study's success-vs-minutes "
-                              "curves)")
+    keep_weights: bool = _opt(False, "keep each in-run evaluation's weights as weights/eval-"
+                              "NNN.pt, scored after the run by make study's curves")
 
 
 @dataclass
@@ -375,11 +373,11 @@ class Config:
 
 #: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
 RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
-             "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes", "eval.video",
-             "eval.nice", "eval.epsilon", "eval.keep_weights",
-             "nodes.nice", "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress", "optim.threads", "device",
-             "optim.nonfinite", "replay.disk_check", "nodes.restart", "ray.address",
-             "ray.num_cpus_per_node", "ray.num_gpus_learner")
+             "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes",
+             "eval.video", "eval.nice", "eval.epsilon", "eval.keep_weights", "nodes.nice",
+             "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress",
+             "optim.threads", "device", "optim.nonfinite", "replay.disk_check", "nodes.restart",
+             "ray.address", "ray.num_cpus_per_node", "ray.num_gpus_learner")
 #: What an option added after a run was made means for that run's ``config.json``, which
 #: does not hold it: the behaviour the run had (never the newer default).
 ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch",
