@@ -11,7 +11,7 @@ value and what is allowed.
 
 The defaults of the dataclasses are MinDagger's; :data:`pipeline.config.algorithms.ALGORITHMS` holds
 each algorithm's preset (the values that differ), so ``--help`` shows every algorithm's own
-defaults. :data:`RESUMABLE` lists the options a resumed run may change.
+defaults. :mod:`pipeline.config.reopening` lists the options a resumed run may change.
 """
 
 from __future__ import annotations
@@ -369,23 +369,6 @@ class Config:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
-
-
-#: Options a resumed run may change (budgets, evaluation and reporting); the rest fix its data.
-RESUMABLE = ("budget.minutes", "budget.agent_runs", "budget.frames", "budget.learner_updates",
-             "eval.every_minutes", "eval.every_updates", "eval.layouts", "eval.episodes",
-             "eval.video", "eval.nice", "eval.epsilon", "eval.keep_weights", "nodes.nice",
-             "nodes.stall_seconds", "log.logger", "log.every_updates", "log.progress",
-             "optim.threads", "device", "optim.nonfinite", "replay.disk_check", "nodes.restart",
-             "ray.address", "ray.num_cpus_per_node", "ray.num_gpus_learner")
-#: What an option added after a run was made means for that run's ``config.json``, which
-#: does not hold it: the behaviour the run had (never the newer default).
-ABSENT_MEANS = {"net.compass": False, "world.spawn_anywhere": 0.0, "net.input_norm": "batch",
-                "eval.keep_weights": False}
-#: Options ``python -m pipeline eval`` may change for one evaluation of a trained run.
-EVAL_OVERRIDES = ("world.test_suite", "world.test_textures", "eval.layouts", "eval.episodes",
-                  "eval.video", "eval.greedy", "eval.epsilon", "seed", "device", "buzzwire.features", "buzzwire.fenet",
-                  "noise.features", "noise.gaussian_blur", "noise.motion_blur")
 
 
 # -- keys ------------------------------------------------------------------------------------

@@ -15,7 +15,8 @@ import typing
 
 from pipeline.config.algorithms import ALGORITHMS, MAZE_IMITATION, RANDOM_TEXTURES, algorithm
 from pipeline.config.errors import ConfigError
-from pipeline.config.options import ABSENT_MEANS, GROUPS, RESUMABLE, Config, options
+from pipeline.config.options import GROUPS, Config, options
+from pipeline.config.reopening import ABSENT_MEANS, RESUMABLE
 from pipeline.config.renamed import RENAMED, RENAMED_UNTIL
 
 #: The old names a notice was printed for in this process (each is noted once).

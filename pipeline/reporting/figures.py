@@ -181,3 +181,19 @@ def draw_family_figures(run_path, family: str) -> list[Path]:
     episodes = run_path / "episodes.csv"
     return draw_rl_figures(run_path / "metrics.csv", run_path / "figures",
                            episodes_csv=episodes if episodes.exists() else None)
+
+
+def draw_bands(curves: dict, out_png, xlabel: str, title: str, log: bool = False) -> Path:
+    """Success against ``xlabel`` for several variants, each the mean of its seeds' curves
+    (``{name: [(x, success), ...]}``) with its 95 % band (clipped to 0..1), x on a log axis
+    with ``log``."""
+    from pipeline.reporting.seeds import banded
+
+    series = []
+    for name, runs in curves.items():
+        grid, mean, lo, hi = banded(runs, log=log)
+        series.append(Series(name, grid, mean, lo.clip(0, 1), hi.clip(0, 1)))
+    image = canvas(WIDTH, 420)
+    draw_panel(image, (0, 0, WIDTH, 420), series, xlabel=xlabel, ylabel="success",
+               ylim=(0.0, 1.0), xlog=log, title=title)
+    return save_png(out_png, image)

@@ -14,7 +14,7 @@ Layout::
     .lock                held (flock) by the one process training the run; holds its pid
 
 :meth:`RunDir.create` starts a run, :meth:`RunDir.resume` continues one (only
-:data:`~pipeline.config.options.RESUMABLE` options may change; ``config.json`` is rewritten with the
+:data:`~pipeline.config.reopening.RESUMABLE` options may change; ``config.json`` is rewritten with the
 effective values), :meth:`RunDir.read` opens one read-only (evaluation: nothing is written,
 nothing is locked, so it works while the run trains).
 
@@ -40,7 +40,8 @@ import torch
 
 from pipeline.config.errors import ConfigError
 from pipeline.config.resolve import reopen_config
-from pipeline.config.options import EVAL_OVERRIDES, RESUMABLE, Config
+from pipeline.config.options import Config
+from pipeline.config.reopening import EVAL_OVERRIDES, RESUMABLE
 from pipeline.runs.files import repair_csv, write_atomic
 from pipeline.worlds import hooks
 
@@ -103,7 +104,7 @@ class RunDir:
 
     @classmethod
     def read(cls, path: str | Path, overrides: dict | None = None) -> "RunDir":
-        """Open a run read-only: ``overrides`` among :data:`~pipeline.config.options.EVAL_OVERRIDES`."""
+        """Open a run read-only: ``overrides`` among :data:`~pipeline.config.reopening.EVAL_OVERRIDES`."""
         config = reopen_config(read_config(path), overrides, EVAL_OVERRIDES,
                                source=str(Path(path) / "config.json"))
         return cls(path, config, writable=False)

@@ -27,9 +27,15 @@ them:
 * the study's own report where it has one (target: seed 001's Table 1 and Figure 4,
   :mod:`pipeline.studies.compare_target`).
 
-The same command with the same ``log.run_name`` carries on: a run that has its
-``final-eval.json`` is read back, one cut off before it is resumed, and a run made with other
-options is refused before anything trains (a comparison of many runs can outlive a session).
+``compare`` is a thin form of ``make study`` (:mod:`pipeline.studies.runner`): the study is
+a :class:`~pipeline.studies.spec.StudySpec` of one protocol, ``compare``, holding the study's
+options (:func:`study_spec`); each run's options are assembled and its run made (checked,
+trained or resumed, evaluated) by the same functions (:func:`~pipeline.studies.spec.run_config`,
+:mod:`pipeline.studies.making`); what is its own is the folder it writes into and the summary
+above. The same command with the same ``log.run_name`` carries on: a run that has its
+``final-eval.json`` is read back, a trained one not yet evaluated is evaluated, one cut off
+during training is resumed, and a run made with other options is refused before anything trains
+(a comparison of many runs can outlive a session).
 """
 
 from __future__ import annotations
@@ -42,22 +48,15 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from pipeline.config.algorithms import AC, MAZE_IMITATION, TARGET
-from pipeline.config.resolve import make_config
 from pipeline.config.errors import ConfigError
 from pipeline.eval.session import json_metrics
 from pipeline.reporting import seeds as stats
-from pipeline.runs.files import read_metrics, replace_rows
+from pipeline.reporting.figures import X_LABELS, draw_bands
+from pipeline.runs.files import read_metrics
 from pipeline.runs import stop
-from pipeline.runs.rundir import RunDir
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One line of a comparison: an algorithm and the options that make it this variant."""
-
-    name: str
-    algo: str
-    overrides: dict = field(default_factory=dict)
+from pipeline.studies import making
+from pipeline.studies.spec import (Evaluation, Protocol, StudySpec, Variant,  # noqa: F401
+                                   parse_list, run_config)  # (Variant: re-exported)
 
 
 @dataclass(frozen=True)
@@ -107,18 +106,6 @@ STUDIES = {
 DEFAULT_ALGOS = {"imitation": MAZE_IMITATION, "rl": ("ppo", "ppo-no-depth"),
                  "target": tuple(v.name for v in STUDIES["target"].variants)}
 assert all(v.algo in MAZE_IMITATION + AC + TARGET for f in STUDIES.values() for v in f.variants)
-
-
-def parse_list(text: str, what: str, convert=str) -> tuple:
-    items = [item.strip() for item in str(text).split(",") if item.strip()]
-    try:
-        values = tuple(convert(item) for item in items)
-    except ValueError:
-        raise ConfigError(f"{what}={text!r}: give a comma-separated list, e.g. "
-                          f"{what}={'0,1,2' if convert is int else 'mindagger,dagger'}") from None
-    if not values or len(set(values)) != len(values):
-        raise ConfigError(f"{what}={text!r}: give one or more distinct values, comma-separated")
-    return values
 
 
 def compare_options(overrides: dict) -> dict:
@@ -178,9 +165,10 @@ def compare(overrides: dict, study: str = "imitation", algos=None, seeds=(0,),
         warnings.warn("compare(family=) is now compare(study=); the old name goes in 0.3.0",
                       DeprecationWarning, stacklevel=2)
         study = family
+    name = study
     study, variants = plan(study, algos, seeds)
-    configs = {(v.name, s): make_config(v.algo, {**study.overrides, **overrides, **v.overrides,
-                                                 "seed": s})
+    spec = study_spec(name, study, variants)
+    configs = {(v.name, s): run_config(spec, "compare", v.name, s, overrides)
                for s in seeds for v in variants}  # every option checked before any training;
     # seed by seed, so a drift of the machine's speed over the hours touches every variant
     first = next(iter(configs.values()))
@@ -188,87 +176,32 @@ def compare(overrides: dict, study: str = "imitation", algos=None, seeds=(0,),
                                          or f"compare-{time.strftime('%Y%m%d-%H%M%S')}")
     for (name, seed), config in configs.items():
         config.log.runs_dir, config.log.run_name = str(folder), f"{name}-seed{seed}"
-        _check_earlier(folder / config.log.run_name, config)  # before any training
+        making.check_earlier(folder / config.log.run_name, config,  # before any training
+                             "give the comparison another log.run_name, or the options of the "
+                             "runs already in it")
     runs = {}
-    for key, config in configs.items():
-        runs[key] = _train_and_evaluate(config, study, final_layouts)
+    for (name, seed), config in configs.items():
+        path = folder / config.log.run_name
+        suites = making.make_run(path, config, spec.evaluations, final_layouts, tag="compare")
+        stop.raise_if_asked()  # a run stopped when asked: no final evaluation, no next run
+        suites = {e.suite: suites[e.name] for e in spec.evaluations}
+        runs[(name, seed)] = {"path": str(path), "final": suites[study.final_suite],
+                              "suites": suites}
     return write_summary(folder, study, variants, seeds, runs, level)
 
 
-def _check_earlier(path: Path, config) -> None:
-    """A run an earlier ``compare`` left in ``path`` must have been made with ``config`` (its
-    ``log`` options aside): otherwise the comparison would mix two set-ups."""
-    if not (path / "config.json").exists():
-        return
-    from pipeline.config.resolve import reopen_config
-    from pipeline.runs.rundir import read_config
-
-    saved = _leaves(reopen_config(read_config(path), source=str(path / "config.json")))
-    differ = [f"{key}: {saved.get(key)!r} there, {value!r} now"
-              for key, value in _leaves(config).items()
-              if not key.startswith("log.") and saved.get(key) != value]
-    if differ:
-        raise ConfigError(f"{path} holds a run made with other options ({'; '.join(differ)}); "
-                          "give the comparison another log.run_name, or the options of the "
-                          "runs already in it")
-
-
-def _leaves(config) -> dict:
-    """``{"section.key": value}`` of a config (top-level options under their own name)."""
-    out = {}
-    for section, value in config.to_dict().items():
-        if isinstance(value, dict):
-            out.update({f"{section}.{k}": v for k, v in value.items()})
-        else:
-            out[section] = value
-    return out
-
-
-def _train_and_evaluate(config, study: Study, final_layouts: int = 0) -> dict:
-    """Train and evaluate one (variant, seed), reusing what an earlier ``compare`` with the
-    same folder left: a run with its final evaluation is read back, a cut-off one resumed;
-    an extra suite not yet driven is driven (no training)."""
-    from pipeline.loops.train import train
-
-    path = Path(config.log.runs_dir) / config.log.run_name
-    final = path / "final-eval.json"
-    if final.exists():
-        print(f"compare: {path.name} is done already (final-eval.json), reused", flush=True)
-    elif (path / "config.json").exists():
-        print(f"compare: resuming {path.name}", flush=True)
-        train(RunDir.resume(path))
-    else:
-        train(RunDir.create(config))
-    stop.raise_if_asked()  # a run stopped when asked: no final evaluation, no next run
-    suites = {suite: _final_eval(path, suite, study, final_layouts, name)
-              for suite, name in ((study.final_suite, "final-eval.json"),
-                                  *((s, f"final-eval-{s}.json") for s in study.extra_suites))}
-    return {"path": str(path), "final": suites[study.final_suite], "suites": suites}
-
-
-def _final_eval(path: Path, suite: str, study: Study, final_layouts: int, name: str) -> dict:
-    """The run's metrics on ``suite`` (read back from ``name`` when an earlier call wrote it);
-    ``{"skipped": why}`` where the run's network cannot drive that suite."""
-    from pipeline.eval.trained import evaluate_run
-
-    out = path / name
-    if out.exists():
-        return json.loads(out.read_text())
-    options = {"world.test_suite": suite, "eval.episodes": study.final_episodes,
-               "eval.layouts": final_layouts, "eval.video": False}
-    records = []
-    try:
-        metrics = json_metrics(evaluate_run(RunDir.read(path, options), records=records))
-    except ConfigError as err:
-        if suite == study.final_suite:
-            raise
-        print(f"compare: {path.name} not driven on {suite}: {err}", flush=True)
-        metrics = {"skipped": str(err)}
-    if records:  # course by course, for paired reading across runs (before the summary)
-        replace_rows(path / name.replace("final-eval", "final-episodes").replace(".json", ".csv"),
-                     records)
-    out.write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
-    return metrics
+def study_spec(name: str, study: Study, variants) -> StudySpec:
+    """The comparison as a study of one protocol, ``compare`` (the study's own options): its
+    runs are made as ``make study`` makes them (:mod:`pipeline.studies.making`). Evaluations:
+    the final suite (``final-eval.json``) and each extra suite (``final-eval-<suite>.json``;
+    a network that cannot drive one is recorded as skipped)."""
+    evaluations = (Evaluation(study.final_suite, study.final_suite, study.final_episodes,
+                              filename="final-eval.json"),
+                   *(Evaluation(s, s, study.final_episodes, optional=True)
+                     for s in study.extra_suites))
+    return StudySpec(f"compare-{name}", f"make compare STUDY={name}", "", tuple(variants),
+                     (Protocol("compare", f"the {name} study's options", study.overrides),),
+                     evaluations)
 
 
 def write_summary(folder: Path, study: Study, variants, seeds, runs: dict,
@@ -285,9 +218,9 @@ def write_summary(folder: Path, study: Study, variants, seeds, runs: dict,
             final = run["final"]
             summary.results.append(stats.SeedResult(
                 seed=seed, successes=int(round(final["successes"])),
-                episodes=int(final["episodes"]), states=_last(metrics, study.x),
+                episodes=int(final["episodes"]), states=making.last(metrics, study.x),
                 to_level=stats.first_reaching(x, y, level) if x is not None else math.nan,
-                updates=_last(metrics, "learner_updates")))
+                updates=making.last(metrics, "learner_updates")))
             if x is not None and y is not None:
                 curves[v.name].append((x, y))
         summaries[v.name] = summary
@@ -297,18 +230,14 @@ def write_summary(folder: Path, study: Study, variants, seeds, runs: dict,
         {"family_x": study.x, "final_suite": study.final_suite, "level": level,
          "variants": {n: [json_metrics(asdict(r)) for r in s.results]
                       for n, s in summaries.items()}}, indent=1, allow_nan=False) + "\n")
-    draw_bands(curves, folder / "comparison.png", study.x, len(seeds))
+    draw_bands(curves, folder / "comparison.png", X_LABELS[study.x],
+               f"in-training success vs {X_LABELS[study.x]} (log): mean of {len(seeds)} "
+               "seed(s), 95 % band", log=True)
     print(table)
     if study.report:
         module, function = study.report.split(":")
         getattr(importlib.import_module(module), function)(folder, study, variants, seeds, runs)
     return folder
-
-
-def _last(metrics: dict, column: str) -> float:
-    """The last value of a ``metrics.csv`` column; NaN where the run has none."""
-    values = metrics.get(column)
-    return float(values[-1]) if values is not None and len(values) else math.nan
 
 
 def comparison_table(summaries: dict, study: Study, level: float, n_seeds: int) -> str:
@@ -367,21 +296,6 @@ def _verdict(summaries: dict) -> str:
     if ahi < blo:
         return "\nMinDagger's success interval lies below DAgger's.\n"
     return "\nMinDagger's and DAgger's success intervals overlap: no difference measured.\n"
-
-
-def draw_bands(curves: dict, out_png: Path, x: str, n_seeds: int) -> Path:
-    from pipeline.reporting.figures import WIDTH, X_LABELS
-    from pipeline.reporting.plot import Series, canvas, draw_panel, save_png
-
-    series = []
-    for name, runs in curves.items():
-        grid, mean, lo, hi = stats.banded(runs, log=True)
-        series.append(Series(name, grid, mean, lo.clip(0, 1), hi.clip(0, 1)))
-    image = canvas(WIDTH, 420)
-    draw_panel(image, (0, 0, WIDTH, 420), series, xlabel=X_LABELS[x], ylabel="success",
-               ylim=(0.0, 1.0), xlog=True, title=f"in-training success vs {X_LABELS[x]} (log): "
-               f"mean of {n_seeds} seed(s), 95 % band")
-    return save_png(out_png, image)
 
 
 def __getattr__(name):

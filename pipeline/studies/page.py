@@ -26,6 +26,11 @@ from pipeline.studies import records
 from pipeline.studies.spec import StudySpec, protocol_options
 
 
+#: A run is named disturbed when other processes took more than this share of the host's CPU
+#: while it trained (a test suite beside it, say): a budget in minutes then buys it less.
+DISTURBED_SHARE = 0.05
+
+
 @dataclass
 class Record:
     """What one finished (protocol, variant, seed) left: its files, read."""
@@ -40,14 +45,29 @@ class Record:
     curve: dict = field(default_factory=dict)
 
     def last(self, column: str) -> float:
-        values = self.metrics.get(column)
-        return float(values[-1]) if values is not None and len(values) else math.nan
+        from pipeline.studies.making import last
+
+        return last(self.metrics, column)
 
     def minutes(self, what: str = "train") -> float:
         return sum(p["wall_minutes"] for p in self.host.get("parts", []) if p["what"] == what)
 
     def cpu_minutes(self) -> float:
         return sum(p["cpu_minutes"] for p in self.host.get("parts", []))
+
+    def other_cpu_minutes(self, what: str = "train") -> float:
+        """CPU minutes other processes took of the host during ``what``; NaN where the record
+        predates the measure of the run's own (``own_cpu_minutes``)."""
+        parts = [p for p in self.host.get("parts", []) if p["what"] == what]
+        if not parts or any("own_cpu_minutes" not in p for p in parts):
+            return math.nan
+        return max(0.0, sum(p["cpu_minutes"] - p["own_cpu_minutes"] for p in parts))
+
+    def disturbed(self) -> bool:
+        """Other processes took more than :data:`DISTURBED_SHARE` of the host's cores while
+        the run trained (not known for records without ``own_cpu_minutes``: False)."""
+        host = self.minutes() * (self.host.get("cores") or 1)
+        return host > 0 and self.other_cpu_minutes() > DISTURBED_SHARE * host
 
 
 def load_records(spec: StudySpec, results: Path) -> dict:
@@ -188,44 +208,32 @@ def first_minute(curve: dict, level: float) -> float:
 
 
 def draw_figures(spec: StudySpec, groups: dict, protocol: str, folder: Path) -> list[Path]:
-    from pipeline.studies.compare import draw_bands
+    from pipeline.reporting.figures import X_LABELS, draw_bands
 
+    seeds = max(len(r) for r in groups.values())
     out = [draw_bands({n: [(r.metrics["dataset_size"], r.metrics["success"]) for r in recs
                            if "success" in r.metrics] for n, recs in groups.items()},
-                      folder / f"{protocol}-states.png", "dataset_size",
-                      max(len(r) for r in groups.values()))]
+                      folder / f"{protocol}-states.png", X_LABELS["dataset_size"],
+                      f"in-training success vs {X_LABELS['dataset_size']} (log): mean of "
+                      f"{seeds} seed(s), 95 % band", log=True)]
     curves = {n: [([_minutes(p) for p in r.curve["points"]],
                    [p["successes"] / p["episodes"] for p in r.curve["points"]])
                   for r in groups[n] if r.curve] for n in spec.curve if n in groups}
     if any(math.isfinite(m) for runs in curves.values() for x, _ in runs for m in x):
-        out.append(draw_minutes({n: c for n, c in curves.items() if c},
-                                folder / f"{protocol}-minutes.png", spec))
+        out.append(draw_bands({n: c for n, c in curves.items() if c},
+                              folder / f"{protocol}-minutes.png", "wall-clock minutes of the run",
+                              f"success on {spec.evaluations[0].suite} vs minutes: mean of the "
+                              "seeds, 95 % band"))
     return out
-
-
-def draw_minutes(curves: dict, out_png: Path, spec: StudySpec) -> Path:
-    from pipeline.reporting.figures import WIDTH
-    from pipeline.reporting.plot import Series, canvas, draw_panel, save_png
-
-    series = []
-    for name, runs in curves.items():
-        grid, mean, lo, hi = stats.banded(runs)
-        series.append(Series(name, grid, mean, lo.clip(0, 1), hi.clip(0, 1)))
-    image = canvas(WIDTH, 420)
-    e = spec.evaluations[0]
-    draw_panel(image, (0, 0, WIDTH, 420), series, xlabel="wall-clock minutes of the run",
-               ylabel="success", ylim=(0.0, 1.0),
-               title=f"success on {e.suite} vs minutes: mean of the seeds, 95 % band")
-    return save_png(out_png, image)
 
 
 def protocol_table(spec: StudySpec) -> str:
     """Each option a protocol names, with the value every protocol's runs have for it (per
     variant where they differ): what makes the protocols differ, read from the configs."""
-    from pipeline.studies.compare import _leaves
+    from pipeline.studies.making import leaves as config_leaves
     from pipeline.studies.spec import run_config
 
-    leaves = {(p.name, v.name): _leaves(run_config(spec, p.name, v.name, spec.seeds[0]))
+    leaves = {(p.name, v.name): config_leaves(run_config(spec, p.name, v.name, spec.seeds[0]))
               for p in spec.protocols for v in spec.variants}
     named = {}
     for p in spec.protocols:
@@ -295,16 +303,19 @@ def _measured(variant: str, group: list, evaluation: str) -> str:
 
 
 def runs_table(spec: StudySpec, recs: dict) -> str:
-    lines = ["| run | trained | commit | host | learner updates | train minutes | CPU-minutes |",
-             "|---|---|---|---|---:|---:|---:|"]
+    lines = ["| run | trained | commit | host | learner updates | train minutes | CPU-minutes | "
+             "other processes' CPU-minutes while it trained |",
+             "|---|---|---|---|---:|---:|---:|---:|"]
     for key in sorted(recs):
         r = recs[key]
         started = next((p["started"] for p in r.host.get("parts", []) if p["what"] == "train"),
                        "?")
+        other = r.other_cpu_minutes()
         lines.append(f"| {r.protocol}/{r.variant}-seed{r.seed} | {started} | "
                      f"{r.host.get('commit', '?')} | {r.host.get('host', '?')} | "
                      f"{r.last('learner_updates'):,.0f} | {r.minutes():.1f} | "
-                     f"{r.cpu_minutes():.1f} |")
+                     f"{r.cpu_minutes():.1f} | "
+                     f"{f'{other:.1f}' if math.isfinite(other) else 'not measured'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -317,12 +328,17 @@ def slow_notice(spec: StudySpec, recs: dict) -> str:
                 r.seed, 0, 0, updates=r.last("learner_updates")) for r in group])
         out += [f"{p.name}/{n} seed {s}: {u:,.0f} learner updates, {100 * u / m:.0f} % of its "
                 f"variant's median" for n, s, u, m in stats.slow_runs(summaries)]
-    if not out:
-        return ("No run ended below 70 % of its variant's median learner updates (none is "
-                "named slow).\n")
-    return ("Slow runs (the host gave them fewer learner updates than their siblings: delete "
-            "the record and the run and give the command again to redo one): " +
-            "; ".join(out) + ".\n")
+    text = ("No run ended below 70 % of its variant's median learner updates (none is named "
+            "slow).\n") if not out else (
+        "Slow runs (the host gave them fewer learner updates than their siblings: delete the "
+        "record and the run and give the command again to redo one): " + "; ".join(out) + ".\n")
+    disturbed = [f"{r.protocol}/{r.variant}-seed{r.seed} ({r.other_cpu_minutes():.1f} "
+                 f"CPU-minutes)" for _, r in sorted(recs.items()) if r.disturbed()]
+    if disturbed:
+        text += (f"\nDisturbed runs (other processes took more than "
+                 f"{100 * DISTURBED_SHARE:.0f} % of the host's CPU while they trained): "
+                 + "; ".join(disturbed) + ".\n")
+    return text
 
 
 def missing(spec: StudySpec, recs: dict) -> str:

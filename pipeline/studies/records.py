@@ -1,6 +1,7 @@
 """What a study keeps of each run, beside its results page: the run's own small files
 (``config.json``, ``metrics.csv``, the final evaluations, the episodes, the curve) and
-``host.json`` (host, commit, start and end, wall and CPU minutes). The run directory (its
+``host.json`` (host, commit, start and end, wall minutes, the host's and the run's own CPU
+minutes). The run directory (its
 dataset, checkpoints, kept weights) stays under ``runs/``, outside the repository; the record
 is what a later session reads back, so a study spans sessions without its runs' gigabytes.
 """
@@ -48,12 +49,20 @@ def commit() -> str:
     return head + ("+dirty" if head and dirty.strip() else "")
 
 
+def own_cpu_seconds() -> float:
+    """CPU seconds of this process and of its children that have ended (the nodes, the
+    evaluator, a curve's scoring processes: each is joined before its part ends)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 @contextlib.contextmanager
 def measured(path: Path, what: str):
     """Time ``what`` (``train``, ``evaluate``, ``curve``) of the run in ``path`` and add it to
-    its ``host.json``: wall minutes and the host's busy CPU minutes meanwhile (everything the
-    host ran: on a machine doing nothing else, the run's own)."""
-    start, cpu = time.time(), host_cpu_seconds()
+    its ``host.json``: wall minutes, the host's busy CPU minutes meanwhile (everything the host
+    ran) and the run's own (this process and its children): what other processes took of the
+    host while the run went is their difference."""
+    start, cpu, own = time.time(), host_cpu_seconds(), own_cpu_seconds()
     yield
     host = read_host(path)
     host.setdefault("host", platform.node())
@@ -63,7 +72,8 @@ def measured(path: Path, what: str):
     parts.append({"what": what, "started": time.strftime("%Y-%m-%d %H:%M:%S %Z",
                                                          time.localtime(start)),
                   "wall_minutes": round((time.time() - start) / 60, 2),
-                  "cpu_minutes": round((host_cpu_seconds() - cpu) / 60, 2)})
+                  "cpu_minutes": round((host_cpu_seconds() - cpu) / 60, 2),
+                  "own_cpu_minutes": round((own_cpu_seconds() - own) / 60, 2)})
     write_atomic(path / "host.json", (json.dumps(host, indent=1) + "\n").encode())
 
 

@@ -23,12 +23,9 @@ written into the run directory. Command line::
 from __future__ import annotations
 
 import json
-import queue
-import traceback
 from pathlib import Path
 
-from collectors._worker import mp_context
-from pipeline.runs import stop
+from pipeline.runs.processes import in_processes
 
 SUITES = ("wire-sine-50", "wire-multisine-50")
 #: condition -> the evaluation options it sets.
@@ -86,44 +83,6 @@ def _evaluate(job) -> dict:
     return evaluate_run(RunDir.read(run_dir, options))
 
 
-def _job(fn, index: int, job, results) -> None:
-    try:
-        results.put((index, fn(job), None))
-    except Exception:  # noqa: BLE001 - the parent re-raises it with the child's traceback
-        results.put((index, None, traceback.format_exc()))
-
-
-def _in_processes(fn, jobs: list, workers: int) -> list:
-    """``[fn(job) for job in jobs]``, at most ``workers`` at a time, each job in a process of
-    its own. A Ctrl-C or SIGTERM (looked at between two results) or a job's error terminates
-    the processes still running at once."""
-    ctx = mp_context()
-    results, running, out = ctx.Queue(), {}, [None] * len(jobs)
-    pending = list(enumerate(jobs))
-    try:
-        with stop.deferring():  # a signal is taken here, never inside a process's start
-            while pending or running:
-                stop.raise_if_asked()
-                while pending and len(running) < max(1, workers):
-                    index, job = pending.pop(0)
-                    process = ctx.Process(target=_job, args=(fn, index, job, results))
-                    process.start()
-                    running[index] = process
-                try:
-                    index, value, error = results.get(timeout=0.5)
-                except queue.Empty:
-                    continue
-                if error is not None:
-                    raise RuntimeError(f"robustness job {index} failed:\n{error}")
-                out[index] = value
-                running.pop(index).join()
-    finally:
-        for process in running.values():
-            process.terminate()
-            process.join(2.0)
-    return out
-
-
 def robustness(run_dir, fenet: str = "", layouts: int = 0, workers: int = 2) -> dict:
     """Evaluate every condition; write and return ``{"algo", "results": [...]}``."""
     from pipeline.runs.files import write_atomic
@@ -135,7 +94,7 @@ def robustness(run_dir, fenet: str = "", layouts: int = 0, workers: int = 2) -> 
     for _, _, options in jobs[:1]:
         config = RunDir.read(run_dir, options).config
         hooks(config).check_trained(config)
-    metrics = _in_processes(_evaluate, [(str(run_dir), o) for _, _, o in jobs], workers)
+    metrics = in_processes(_evaluate, [(str(run_dir), o) for _, _, o in jobs], workers)
     results = [{"suite": s, "condition": c, "successes": int(m["successes"]),
                 "episodes": int(m["episodes"]), "success_lo": m["success_lo"],
                 "success_hi": m["success_hi"], "death_rate": m["death_rate"]}

@@ -17,19 +17,13 @@ current run (it resumes next time) and writes the page of what is done.
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.config.errors import ConfigError
-from pipeline.eval.session import json_metrics
 from pipeline.runs import stop
-from pipeline.runs.files import read_metrics, replace_rows
-from pipeline.runs.rundir import RunDir
-from pipeline.studies import records
-from pipeline.studies.compare import _check_earlier, parse_list
-from pipeline.studies.spec import StudySpec, run_config
+from pipeline.studies import making, records
+from pipeline.studies.spec import StudySpec, parse_list, run_config
 
 
 @dataclass(frozen=True)
@@ -78,6 +72,10 @@ def study_options(overrides: dict) -> dict:
     return out
 
 
+_FIX = ("delete that folder to make it again with these options, or give the options it was "
+        "made with")
+
+
 def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=None,
               results: Path = Path("docs/results"), runs: Path = Path("runs/studies"),
               layouts: int = 0, command: str = "", readme: Path | None = None) -> Path:
@@ -98,7 +96,7 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
                 s = slot(spec, protocol, variant, seed, results, runs)
                 config.log.runs_dir, config.log.run_name = str(s.run.parent), s.run.name
                 for where in (s.record, s.run):
-                    _check_earlier(where, config)
+                    making.check_earlier(where, config, _FIX)
                 todo.append((s, config))
     try:
         for s, config in todo:
@@ -116,94 +114,12 @@ def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0) -> None:
     if records.is_complete(s.record, spec.record_files(s.variant)):
         print(f"study: {s.label} is done already ({s.record}), reused", flush=True)
         return
-    if not _trained(s.run):
-        _train(s.run, config)
-        if stop.asked():
-            return
-    for evaluation in spec.evaluations:
-        _evaluate(s.run, evaluation, layouts)
+    if not making.make_run(s.run, config, spec.evaluations, layouts):
+        return  # stopped when asked: it resumes next time
     if s.variant in spec.curve:
-        score_curve(s.run, spec.evaluations[0], layouts)
+        making.score_curve(s.run, spec.evaluations[0], layouts)
     records.keep(s.run, s.record)
     print(f"study: {s.label} recorded in {s.record}", flush=True)
-
-
-def _trained(path: Path) -> bool:
-    """Whether the run's training spent its budget (its last checkpoint's counters say so)."""
-    from pipeline.loops.harness import budget_fraction
-
-    if not (path / "config.json").exists():
-        return False
-    run = RunDir.read(path)
-    state = run.load_checkpoint()
-    return state is not None and budget_fraction(
-        run.config, state["counters"], state["counters"]["wall_seconds"]) >= 1.0
-
-
-def _train(path: Path, config) -> None:
-    from pipeline.loops.train import train
-
-    resume = (path / "config.json").exists()
-    print(f"study: {'resuming' if resume else 'training'} {path}", flush=True)
-    with records.measured(path, "train"):
-        train(RunDir.resume(path) if resume else RunDir.create(config))
-
-
-def _evaluate(path: Path, evaluation, layouts: int = 0, weights_file=None) -> dict:
-    """The run's metrics on ``evaluation`` (read back when an earlier call wrote them)."""
-    from pipeline.eval.trained import evaluate_run
-
-    out = path / evaluation.file
-    if weights_file is None and out.exists():
-        return json.loads(out.read_text())
-    options = {"world.test_suite": evaluation.suite, "eval.episodes": evaluation.episodes,
-               "eval.layouts": layouts, "eval.video": False, **evaluation.options}
-    recs = []
-    with records.measured(path, "evaluate" if weights_file is None else "curve"):
-        metrics = json_metrics(evaluate_run(RunDir.read(path, options), records=recs,
-                                            weights_file=weights_file))
-    if weights_file is None:
-        replace_rows(path / out.name.replace("final-eval", "final-episodes")
-                     .replace(".json", ".csv"), recs)
-        out.write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n")
-    return metrics
-
-
-def score_curve(path: Path, evaluation, layouts: int = 0) -> dict:
-    """``curve.json``: each kept in-run weights file of the run scored on ``evaluation``, with
-    the minutes, learner updates and states of its moment (``metrics.csv``'s row of that
-    evaluation). The last kept weights are the final policy: its score is the evaluation's."""
-    out = path / "curve.json"
-    if out.exists():
-        return json.loads(out.read_text())
-    run = RunDir.read(path)
-    kept = run.kept_policies()
-    if not kept:
-        raise ConfigError(f"{path} kept no in-run weights: train it with eval.keep_weights=true "
-                          "to score its curve")
-    rows = read_metrics(path / "metrics.csv")
-    final = run.policy_path.read_bytes()
-    points = []
-    for index, file in kept.items():
-        at = [i for i, e in enumerate(rows.get("evaluation", ())) if int(e) == index]
-        if not at:
-            continue  # weights kept, but the run stopped before its row was written
-        row = {k: float(v[at[0]]) for k, v in rows.items() if k in _CURVE_COLUMNS}
-        same = file.read_bytes() == final
-        metrics = _evaluate(path, evaluation, layouts, None if same else file)
-        minutes = row.get("wall_seconds", float("nan")) / 60  # none in the reproducible mode
-        points.append({"evaluation": index,
-                       "minutes": round(minutes, 3) if math.isfinite(minutes) else None,
-                       "learner_updates": row.get("learner_updates"),
-                       "states": row.get("dataset_size"),
-                       "successes": int(round(metrics["successes"])),
-                       "episodes": int(metrics["episodes"])})
-    curve = {"suite": evaluation.suite, "evaluation": evaluation.name, "points": points}
-    out.write_text(json.dumps(curve, indent=1, allow_nan=False) + "\n")
-    return curve
-
-
-_CURVE_COLUMNS = ("wall_seconds", "learner_updates", "dataset_size")
 
 
 def main_study(name: str, overrides: dict, command: str = "") -> Path:

@@ -10,8 +10,7 @@ search on the hyper-parameter space"), not an exponent.
 
 from __future__ import annotations
 
-from pipeline.studies.compare import Variant
-from pipeline.studies.spec import Evaluation, PaperClaim, Protocol, StudySpec
+from pipeline.studies.spec import Evaluation, PaperClaim, Protocol, StudySpec, Variant
 
 #: Seed 000 decays α once per pass through its 20 training mazes (§5: "t is the number of
 #: times the agent has run through a maze"); with one node our DAgger schedule decays β after

@@ -5,9 +5,10 @@ A **protocol** is a named set of options applied to every variant alike (``optio
 the per-algorithm options that make the same setting mean the same thing for each algorithm
 (``per_algo``: DAgger's mixture written in its own schedule's options, say). A study's run of
 (protocol, variant, seed) is the variant's preset, then the study's ``options``, then the
-protocol's, then the variant's own, then the options given on the command line; an option that
-does not apply to an algorithm is left out for it (a protocol names options of every algorithm
-it covers).
+protocol's, then the options given on the command line, then the variant's own (what makes
+the variant itself wins: ``minutes=30`` does not give the random walk a training budget); an
+option of a protocol that does not apply to an algorithm is left out for it (a protocol names
+options of every algorithm it covers).
 """
 
 from __future__ import annotations
@@ -17,7 +18,29 @@ from dataclasses import dataclass, field
 from pipeline.config.errors import ConfigError
 from pipeline.config.options import options as option_table
 from pipeline.config.resolve import make_config
-from pipeline.studies.compare import Variant  # one line of a study: name, algo, overrides
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One line of a study or comparison: an algorithm and the options that make it this
+    variant."""
+
+    name: str
+    algo: str
+    overrides: dict = field(default_factory=dict)
+
+
+def parse_list(text: str, what: str, convert=str) -> tuple:
+    """``"a,b"`` -> ``("a", "b")`` (``convert`` each); a clear error for a bad or empty list."""
+    items = [item.strip() for item in str(text).split(",") if item.strip()]
+    try:
+        values = tuple(convert(item) for item in items)
+    except ValueError:
+        raise ConfigError(f"{what}={text!r}: give a comma-separated list, e.g. "
+                          f"{what}={'0,1,2' if convert is int else 'mindagger,dagger'}") from None
+    if not values or len(set(values)) != len(values):
+        raise ConfigError(f"{what}={text!r}: give one or more distinct values, comma-separated")
+    return values
 
 
 @dataclass(frozen=True)
@@ -40,12 +63,17 @@ class Evaluation:
     suite: str
     episodes: int = 1
     options: dict = field(default_factory=dict)
-    """Evaluation options (``pipeline.config.options.EVAL_OVERRIDES``), e.g. the textures."""
+    """Evaluation options (``pipeline.config.reopening.EVAL_OVERRIDES``), e.g. the textures."""
+    optional: bool = False
+    """A run whose network cannot drive this suite (a per-scene head on strange scenes) is
+    recorded as ``{"skipped": why}`` instead of stopping the study."""
+    filename: str = ""
+    """The run's file of its metrics; '' = ``final-eval-<name>.json``."""
 
     @property
     def file(self) -> str:
         """The run's file of this evaluation's metrics."""
-        return f"final-eval-{self.name.replace(' ', '-')}.json"
+        return self.filename or f"final-eval-{self.name.replace(' ', '-')}.json"
 
 
 @dataclass(frozen=True)
@@ -121,8 +149,8 @@ def protocol_options(spec: StudySpec, protocol: Protocol, variant: Variant) -> d
 def run_options(spec: StudySpec, protocol: Protocol, variant: Variant, seed: int,
                 extra: dict | None = None) -> dict:
     """Every option of one run, in the order they apply (see the module's docstring)."""
-    return {**spec.options, **protocol_options(spec, protocol, variant), **variant.overrides,
-            **(extra or {}), "seed": seed}
+    return {**spec.options, **protocol_options(spec, protocol, variant), **(extra or {}),
+            **variant.overrides, "seed": seed}
 
 
 def run_config(spec: StudySpec, protocol: str, variant: str, seed: int,

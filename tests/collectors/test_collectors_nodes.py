@@ -100,10 +100,12 @@ def test_a_failing_node_is_reported_and_written_states_are_kept(tmp_path, hard):
         nodes.start()
         with pytest.raises(AgentNodeError) as failure:
             nodes.wait_until(lambda: False, timeout=10)  # the reporting deadline
-        kept = write_filter_of(dataset).states_kept
-        assert len(dataset) == kept > 0  # every state written before the failure is there
     finally:
         nodes.shutdown()
+    # read once the healthy node has stopped too: while it writes, its filter counts a batch
+    # a moment before the storage commits it (`make test` once saw 100 counted, 80 stored)
+    kept = write_filter_of(dataset).states_kept
+    assert len(dataset) == kept > 0  # every state written before the failure is there
     error = failure.value
     assert error.node == 1 and error.status["seed"] == nodes.seeds[1]
     assert isinstance(error.status["layout_id"], int)

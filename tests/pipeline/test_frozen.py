@@ -17,7 +17,7 @@ import torch
 
 from pipeline import ALGORITHMS, RunDir, load_agent, make_config, train
 from pipeline.build import networks
-from pipeline.config.options import ABSENT_MEANS
+from pipeline.config.reopening import ABSENT_MEANS
 from pipeline.config.renamed import RENAMED
 from pipeline.runs.files import read_metrics
 

@@ -8,7 +8,8 @@ from pipeline.__main__ import main
 from pipeline.config.algorithms import ALGORITHMS, ALL, markdown_table
 from pipeline.config.errors import ConfigError
 from pipeline.config.resolve import help_text, make_config, preset
-from pipeline.config.options import EVAL_OVERRIDES, GROUPS, RESUMABLE, options
+from pipeline.config.options import GROUPS, options
+from pipeline.config.reopening import EVAL_OVERRIDES, RESUMABLE
 from pipeline.config.renamed import RENAMED, RENAMED_UNTIL
 from pipeline.runs.rundir import RunDir
 
@@ -117,7 +118,7 @@ def test_an_option_a_saved_run_predates_keeps_the_behaviour_the_run_had(monkeypa
     with the behaviour it had, even where the default has changed since (its checkpoint and
     dataset have no compass; its nodes spawned at the layout's spawn)."""
     from pipeline.config import resolve as config_module
-    from pipeline.config.options import ABSENT_MEANS
+    from pipeline.config.reopening import ABSENT_MEANS
 
     assert set(ABSENT_MEANS) <= set(options())
     saved = make_config("mindagger", {"net.compass": "true"}).to_dict()

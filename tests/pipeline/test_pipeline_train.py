@@ -269,7 +269,7 @@ def test_compare_trains_each_variant_on_each_seed_and_summarises_with_intervals(
     assert (folder / "comparison.png").stat().st_size > 1000
 
 
-def test_compare_again_reuses_finished_runs_resumes_cut_off_ones_and_refuses_others(tmp_path,
+def test_compare_again_reuses_finished_runs_evaluates_trained_ones_and_refuses_others(tmp_path,
                                                                                    capsys):
     from pipeline.studies.compare import compare, compare_options
     from pipeline.config.errors import ConfigError
@@ -290,10 +290,11 @@ def test_compare_again_reuses_finished_runs_resumes_cut_off_ones_and_refuses_oth
     again()  # the same command: nothing is trained again
     assert "dagger-seed0 is done already" in capsys.readouterr().out
     assert (run / "policy.pt").stat().st_mtime_ns == policy_time
-    (run / "final-eval.json").unlink()  # cut off before its final evaluation
+    (run / "final-eval.json").unlink()  # cut off after training, before its evaluation
     again()
-    assert "resuming dagger-seed0" in capsys.readouterr().out
+    assert "dagger-seed0 is trained already, evaluating it" in capsys.readouterr().out
     assert json.loads((run / "final-eval.json").read_text())["episodes"] == 1
+    assert (run / "policy.pt").stat().st_mtime_ns == policy_time  # evaluated, not trained
     with pytest.raises(ConfigError, match=r"dagger-seed0 holds a run made with other options "
                                           r"\(optim.batch_size: 16 there, 8 now\)"):
         again(batch_size="8")

@@ -7,9 +7,8 @@ import re
 import pytest
 
 from pipeline.config.errors import ConfigError
-from pipeline.studies import runner
+from pipeline.studies import making, runner
 from pipeline.studies.catalogue import CATALOGUE, study_spec
-from pipeline.studies.compare import _leaves
 from pipeline.studies.headline import page_headline, update_readme
 from pipeline.studies.seed000 import STATIC
 from pipeline.studies.spec import protocol_options, run_config
@@ -24,8 +23,8 @@ TINY = {"deterministic": "true", "budget.minutes": "0", "budget.learner_updates"
 def test_paper_and_ours_differ_exactly_by_the_options_the_protocol_names(name):
     spec = study_spec(name)
     for v in spec.variants:
-        ours = _leaves(run_config(spec, "ours", v.name, 0))
-        paper = _leaves(run_config(spec, "paper", v.name, 0))
+        ours = making.leaves(run_config(spec, "ours", v.name, 0))
+        paper = making.leaves(run_config(spec, "paper", v.name, 0))
         named = protocol_options(spec, spec.protocol("paper"), v)
         differ = {k for k in paper if paper[k] != ours[k]}
         assert differ <= set(named), (v.name, differ - set(named))
@@ -36,12 +35,12 @@ def test_paper_and_ours_differ_exactly_by_the_options_the_protocol_names(name):
 
 def test_the_paper_protocol_is_seed_000_as_written():
     paper = STATIC.protocol("paper")
-    m = _leaves(run_config(STATIC, "paper", "mindagger", 0))
+    m = making.leaves(run_config(STATIC, "paper", "mindagger", 0))
     assert (m["net.compass"], m["world.train_suite"], m["world.spawn_anywhere"]) == (
         False, "course-train", 0.0)
     assert (m["schedule.alpha_decay"], m["replay.keep_margin"], m["world.image_size"]) == (
         0.975, 0.0, (120, 160))
-    d = _leaves(run_config(STATIC, "paper", "dagger", 0))  # DAgger: alpha's mixture per pass
+    d = making.leaves(run_config(STATIC, "paper", "dagger", 0))  # DAgger: alpha's mixture per pass
     assert d["schedule.beta0"] == 1.0 and abs(d["schedule.beta_decay"] ** 20 - 0.975) < 1e-12
     assert not STATIC.protocol("ours").options and paper.choices
 
@@ -92,6 +91,21 @@ def test_a_tiny_study_writes_the_runs_own_numbers(tiny_study):
     assert (page_path.parent / "seed000-static" / "ours-states.png").stat().st_size > 1000
 
 
+def test_the_curve_scored_in_two_processes_is_the_curve_scored_in_one(tiny_study, tmp_path):
+    """Each kept weights file is scored by a process of its own (two at a time): the points
+    must be those of scoring them one after the other, in the run's order."""
+    import shutil
+
+    run = tiny_study[2] / "runs" / "seed000-static" / "ours" / "dagger-seed1"
+    copy = tmp_path / run.name
+    shutil.copytree(run, copy, ignore=shutil.ignore_patterns("dataset", "curve.json"))
+    assert len(list((copy / "weights").glob("eval-*.pt"))) >= 2
+    serial = making.score_curve(copy, STATIC.evaluations[0], layouts=2, workers=1)
+    assert serial == json.loads((run / "curve.json").read_text())
+    points = [p["evaluation"] for p in serial["points"]]
+    assert points == sorted(points) and len(points) >= 2
+
+
 def test_a_rerun_trains_nothing_and_a_changed_option_is_refused(tiny_study, monkeypatch):
     page_path, kwargs, base = tiny_study
     records = base / "results" / "seed000-static" / "ours"
@@ -100,8 +114,8 @@ def test_a_rerun_trains_nothing_and_a_changed_option_is_refused(tiny_study, monk
     def no_training(*args, **kwargs):
         raise AssertionError("a recorded run was trained again")
 
-    monkeypatch.setattr(runner, "_train", no_training)
-    monkeypatch.setattr(runner, "_evaluate", no_training)
+    monkeypatch.setattr(making, "train", no_training)
+    monkeypatch.setattr(making, "evaluate", no_training)
     assert runner.run_study(STATIC, **kwargs) == page_path
     assert {p: p.stat().st_mtime_ns for p in records.rglob("*")} == before
     changed = {**kwargs, "extra": {**TINY, "optim.lr": "0.01"}}
@@ -151,9 +165,32 @@ def test_a_run_counts_as_trained_only_once_its_budget_is_spent(tmp_path):
     config = make_config("mindagger", {"budget.minutes": "1", "runs_dir": str(tmp_path),
                                        "run_name": "cut"})
     run = RunDir.create(config)
-    assert not runner._trained(run.path)  # nothing written yet
+    assert not making.trained(run.path)  # nothing written yet
     counters = {"learner_updates": 10, "agent_runs": 2, "frames": 0}
     for seconds, trained in ((59.0, False), (60.0, True)):
         run.save_checkpoint({"policy": {}, "optimiser": {}, "loop_state": {},
                              "counters": {**counters, "wall_seconds": seconds}})
-        assert runner._trained(run.path) is trained
+        assert making.trained(run.path) is trained
+
+
+def test_a_run_is_named_disturbed_when_other_processes_took_the_host(tiny_study, tmp_path):
+    """host.json holds the host's busy CPU and the run's own; the page names a run whose
+    training shared the host with other work (a test suite beside it)."""
+    from pipeline.studies.page import Record, slow_notice
+
+    page_path, kwargs, base = tiny_study
+    host = json.loads((base / "runs" / "seed000-static" / "ours" / "mindagger-seed0"
+                       / "host.json").read_text())
+    train = [p for p in host["parts"] if p["what"] == "train"]
+    assert train and all(p["own_cpu_minutes"] > 0 for p in train)
+
+    def record(cpu, own):
+        part = {"what": "train", "started": "x", "wall_minutes": 10.0, "cpu_minutes": cpu}
+        return Record("ours", "dagger", 0, tmp_path, {}, {}, {"cores": 2, "parts": [
+            {**part, **({} if own is None else {"own_cpu_minutes": own})}]})
+
+    assert not record(20.0, 19.5).disturbed() and record(20.0, 18.0).disturbed()
+    assert not record(20.0, None).disturbed()  # an older record: not measured, not named
+    notice = slow_notice(STATIC, {("ours", "dagger", 0): record(20.0, 17.0)})
+    assert "Disturbed runs" in notice and "ours/dagger-seed0 (3.0 CPU-minutes)" in notice
+    assert "Disturbed" not in slow_notice(STATIC, {("ours", "dagger", 0): record(20.0, 19.9)})
