@@ -50,10 +50,33 @@ def commit() -> str:
 
 
 def own_cpu_seconds() -> float:
-    """CPU seconds of this process and of its children that have ended (the nodes, the
-    evaluator, a curve's scoring processes: each is joined before its part ends)."""
-    t = os.times()
-    return t.user + t.system + t.children_user + t.children_system
+    """CPU seconds of this process and of every process below it, alive or ended: the sum,
+    over this process and its live descendants, of each one's own time and that of the
+    children it has reaped (``/proc/<pid>/stat``: utime, stime, cutime, cstime). The nodes and
+    evaluators are children of the forkserver, which reaps them, so their times are in its
+    cutime; a descendant that ended was reaped by one of these (or by this process). NaN
+    where there is no ``/proc``."""
+    try:
+        stats = {}
+        for entry in Path("/proc").iterdir():
+            if entry.name.isdigit():
+                try:
+                    fields = (entry / "stat").read_text().rpartition(")")[2].split()
+                except OSError:
+                    continue  # it ended while we looked
+                stats[int(entry.name)] = (int(fields[1]),
+                                          sum(int(v) for v in fields[11:15]))
+    except OSError:
+        return float("nan")
+    children = {}
+    for pid, (ppid, _) in stats.items():
+        children.setdefault(ppid, []).append(pid)
+    total, todo = 0, [os.getpid()]
+    while todo:
+        pid = todo.pop()
+        total += stats.get(pid, (0, 0))[1]
+        todo += children.get(pid, [])
+    return total / os.sysconf("SC_CLK_TCK")
 
 
 @contextlib.contextmanager

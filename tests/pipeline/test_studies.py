@@ -194,3 +194,40 @@ def test_a_run_is_named_disturbed_when_other_processes_took_the_host(tiny_study,
     notice = slow_notice(STATIC, {("ours", "dagger", 0): record(20.0, 17.0)})
     assert "Disturbed runs" in notice and "ours/dagger-seed0 (3.0 CPU-minutes)" in notice
     assert "Disturbed" not in slow_notice(STATIC, {("ours", "dagger", 0): record(20.0, 19.9)})
+
+
+def _burn(queue):
+    import time
+
+    start = time.process_time()
+    while time.process_time() - start < 0.5:
+        pass
+    queue.put(time.process_time())
+
+
+def test_a_runs_own_cpu_counts_the_processes_below_it_and_nothing_else():
+    """The nodes are the forkserver's children, not ours: their CPU must count as the run's
+    own (else every run would read as disturbed), and a process beside us must not."""
+    import subprocess
+    import sys
+    import time
+
+    from collectors._worker import mp_context
+    from pipeline.studies.records import own_cpu_seconds
+
+    ctx = mp_context()
+    before = own_cpu_seconds()
+    queue = ctx.Queue()
+    child = ctx.Process(target=_burn, args=(queue,))
+    child.start()
+    burnt = queue.get(timeout=60)
+    child.join()
+    assert own_cpu_seconds() - before >= burnt >= 0.5  # a grandchild, reaped by the server
+    # a process beside the run (here: started by a shell that exits at once, so it is no
+    # descendant of ours) burns a core; none of it is the run's own
+    burner = (f"{sys.executable} -c 'import time; t = time.time()\n"
+              "while time.time() - t < 1.5: pass'")
+    subprocess.run(["sh", "-c", f"{burner} > /dev/null 2>&1 &"], check=True)
+    before, wall = own_cpu_seconds(), time.time()
+    time.sleep(1.0)
+    assert own_cpu_seconds() - before < 0.3 * (time.time() - wall)
