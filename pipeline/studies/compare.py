@@ -174,18 +174,18 @@ def compare(overrides: dict, study: str = "imitation", algos=None, seeds=(0,),
     first = next(iter(configs.values()))
     folder = Path(first.log.runs_dir) / (first.log.run_name
                                          or f"compare-{time.strftime('%Y%m%d-%H%M%S')}")
-    for (name, seed), config in configs.items():
-        config.log.runs_dir, config.log.run_name = str(folder), f"{name}-seed{seed}"
+    for (variant, seed), config in configs.items():
+        config.log.runs_dir, config.log.run_name = str(folder), f"{variant}-seed{seed}"
         making.check_earlier(folder / config.log.run_name, config,  # before any training
                              "give the comparison another log.run_name, or the options of the "
                              "runs already in it")
     runs = {}
-    for (name, seed), config in configs.items():
+    for (variant, seed), config in configs.items():
         path = folder / config.log.run_name
         suites = making.make_run(path, config, spec.evaluations, final_layouts, tag="compare")
         stop.raise_if_asked()  # a run stopped when asked: no final evaluation, no next run
         suites = {e.suite: suites[e.name] for e in spec.evaluations}
-        runs[(name, seed)] = {"path": str(path), "final": suites[study.final_suite],
+        runs[(variant, seed)] = {"path": str(path), "final": suites[study.final_suite],
                               "suites": suites}
     return write_summary(folder, study, variants, seeds, runs, level)
 

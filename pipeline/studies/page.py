@@ -296,6 +296,14 @@ def claims_table(spec: StudySpec, recs: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def differences(spec: StudySpec) -> str:
+    """The study's list of what in our worlds differs from the paper's ('' if none)."""
+    if not spec.differences:
+        return ""
+    return ("What in our worlds differs from the paper's, and could explain a result that "
+            "contradicts it:\n\n" + "\n".join(f"- {d}" for d in spec.differences) + "\n")
+
+
 def _measured(variant: str, group: list, evaluation: str) -> str:
     states = _interval([r.last("dataset_size") for r in group])
     seen = _interval([r.last("states_seen") for r in group])
@@ -378,6 +386,7 @@ def write_page(spec: StudySpec, results: Path, command: str = "") -> Path:
                      "against the states in the dataset; success against minutes from the "
                      "kept weights.\n")
     parts += ["## What the paper says beside it\n", claims_table(spec, recs),
+              differences(spec),
               "## The runs\n", runs_table(spec, recs), slow_notice(spec, recs),
               missing(spec, recs)]
     page = results / f"{spec.name}.md"

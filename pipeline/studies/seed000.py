@@ -60,6 +60,30 @@ VARIANTS = tuple(Variant(a, a) for a in
 #: success-vs-minutes curves), no videos (they cost the evaluation's CPU, nothing else).
 _EVERY_RUN = {"eval.keep_weights": True, "eval.video": False, "log.progress": False}
 
+#: What in our worlds differs from seed 000's Minecraft (printed on both pages).
+DIFFERENCES = (
+    "Time: Malmo runs each Minecraft mission in real time (the goal within 30 seconds, §4), "
+    "so the seed's learner trained through every mission; our worlds run faster than real "
+    "time (one node here finished 31-76 agent runs a minute), so `paper`'s 600 agent runs end "
+    "after 8-17 minutes with 4,400-7,200 learner updates, against 40,000-66,000 in `ours`' 17 "
+    "minutes. Seed 000 reports no update count. A learner that has fit less of its dataset "
+    "could favour DAgger, which keeps every state, over MinDagger, which keeps the hard ones.",
+    "Determinism: Minecraft through Malmo is non-deterministic (an asynchronous link with "
+    "inconsistent execution and observation rates, §4), which is what gives Expert MinDagger "
+    "(α = 1) 'a large set of varied guiding trajectories' (§5). Our physics is deterministic "
+    "and `paper` starts every run at the maze's start, so with α = 1 each pass repeats the "
+    "same 20 expert paths (`ours` spawns half its runs anywhere).",
+    "Block types: in Minecraft a block type also changes how the agent moves across it (§4); "
+    "our textures change the look only (ice and mud are cells of a layout, the same in every "
+    "pass), so random block types are harder in the seed's world than in ours.",
+    "Evaluation: seed 000 plots the mean over its 10 test mazes after every pass (Figures "
+    "5-6) and prints no final rate; we score the final weights once on each of 100 held-out "
+    "courses (the kept weights for the minutes curve), so its figures are read off its plots, "
+    "not compared number for number.",
+    "Parallelism: seed 000 does not say how many agent nodes it ran; here one node runs "
+    "beside the learner on 2 cores.",
+)
+
 STATIC = StudySpec(
     "seed000-static", "MinDagger against DAgger, Expert MinDagger and Deep Active DAgger, "
     "static block types (seed 000, Figure 5)", "000", VARIANTS, (PAPER, OURS),
@@ -73,7 +97,7 @@ STATIC = StudySpec(
                       "runs through each training maze", "§5.1, Figure 5", ("active-dagger",)),
            PaperClaim("no success rate is printed: Figure 5 plots success, distance to the goal "
                       "and decision accuracy per pass on 10 test mazes", "§5.1")),
-    headline="000, MinDagger in the mazes")
+    headline="000, MinDagger in the mazes", differences=DIFFERENCES)
 
 RANDOM = StudySpec(
     "seed000-random", "The same four with random block types, evaluated on held-out "
@@ -92,4 +116,5 @@ RANDOM = StudySpec(
            PaperClaim("MinDagger kept under 30 % of the states it visited", "§5.2",
                       ("mindagger",)),
            PaperClaim("Deep Active DAgger collected fewer than 1,000 states in 30 runs and "
-                      "performed poorly", "§5.2, Figure 6", ("active-dagger",))))
+                      "performed poorly", "§5.2, Figure 6", ("active-dagger",))),
+    differences=DIFFERENCES)

@@ -106,6 +106,9 @@ class StudySpec:
     """:class:`PaperClaim` s printed beside our figures."""
     headline: str = ""
     """The README row's seed system label; '' = the study has no README row."""
+    differences: tuple = ()
+    """What in our worlds differs from the paper's and could explain a difference in the
+    results (printed under the paper's claims)."""
 
     def record_files(self, variant: str) -> list[str]:
         """The files a finished record of ``variant`` holds besides its config."""

@@ -88,6 +88,7 @@ def test_a_tiny_study_writes_the_runs_own_numbers(tiny_study):
         assert [p["episodes"] for p in curve["points"]] == [2] * len(curve["points"])
     assert "**Headline:** our protocol, 2 and 2 seed(s): `mindagger`" in page
     assert "Not run yet: paper/mindagger-seed0" in page and "ours/mindagger-seed2" in page
+    assert STATIC.differences and all(f"\n- {d}\n" in page for d in STATIC.differences)
     assert (page_path.parent / "seed000-static" / "ours-states.png").stat().st_size > 1000
 
 
