@@ -11,81 +11,18 @@ the runs (date, commit, host; the slow ones named) and what is not run yet.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from envs.evaluation import wilson_interval
 from pipeline.reporting import seeds as stats
-from pipeline.runs.files import read_metrics, write_atomic
+from pipeline.runs.files import write_atomic
 from pipeline.studies import records
+from pipeline.studies.loaded import DISTURBED_SHARE, load_records
 from pipeline.studies.spec import StudySpec, protocol_options
-
-
-#: A run is named disturbed when other processes took more than this share of the host's CPU
-#: while it trained (a test suite beside it, say): a budget in minutes then buys it less.
-DISTURBED_SHARE = 0.05
-
-
-@dataclass
-class Record:
-    """What one finished (protocol, variant, seed) left: its files, read."""
-
-    protocol: str
-    variant: str
-    seed: int
-    path: Path
-    metrics: dict
-    evals: dict
-    host: dict
-    curve: dict = field(default_factory=dict)
-
-    def last(self, column: str) -> float:
-        from pipeline.studies.making import last
-
-        return last(self.metrics, column)
-
-    def minutes(self, what: str = "train") -> float:
-        return sum(p["wall_minutes"] for p in self.host.get("parts", []) if p["what"] == what)
-
-    def cpu_minutes(self) -> float:
-        return sum(p["cpu_minutes"] for p in self.host.get("parts", []))
-
-    def other_cpu_minutes(self, what: str = "train") -> float:
-        """CPU minutes other processes took of the host during ``what``; NaN where the record
-        predates the measure of the run's own (``own_cpu_minutes``)."""
-        parts = [p for p in self.host.get("parts", []) if p["what"] == what]
-        if not parts or any("own_cpu_minutes" not in p for p in parts):
-            return math.nan
-        return max(0.0, sum(p["cpu_minutes"] - p["own_cpu_minutes"] for p in parts))
-
-    def disturbed(self) -> bool:
-        """Other processes took more than :data:`DISTURBED_SHARE` of the host's cores while
-        the run trained (not known for records without ``own_cpu_minutes``: False)."""
-        host = self.minutes() * (self.host.get("cores") or 1)
-        return host > 0 and self.other_cpu_minutes() > DISTURBED_SHARE * host
-
-
-def load_records(spec: StudySpec, results: Path) -> dict:
-    """``{(protocol, variant, seed): Record}`` of every complete record of the study."""
-    out = {}
-    for p in spec.protocols:
-        for v in spec.variants:
-            for path in sorted((Path(results) / spec.name / p.name).glob(f"{v.name}-seed*")):
-                seed = path.name.rpartition("-seed")[2]
-                if not seed.isdigit() or not records.is_complete(path, spec.record_files(v.name)):
-                    continue
-                curve = path / "curve.json"
-                out[(p.name, v.name, int(seed))] = Record(
-                    p.name, v.name, int(seed), path, read_metrics(path / "metrics.csv"),
-                    {e.name: json.loads((path / e.file).read_text()) for e in spec.evaluations},
-                    records.read_host(path),
-                    json.loads(curve.read_text()) if curve.exists() else {})
-    return out
 
 
 def pooled(recs, evaluation: str) -> tuple[int, int, float, float]:
@@ -275,9 +212,22 @@ def headline(spec: StudySpec, recs: dict) -> str:
                                  [r.last("dataset_size") for r in d])[0]
     verdict = {"above": "MinDagger above", "below": "MinDagger below",
                "overlaps": "no difference measured"}[compare_intervals(a, b)]
+    flagged = [f"{n} seed {s} slow" for n, s, _, _ in slow_runs(spec, recs, "ours")
+               if n in ("mindagger", "dagger")]
+    flagged += [f"{r.variant} seed {r.seed} disturbed" for r in m + d if r.disturbed()]
     return (f"our protocol, {len(m)} and {len(d)} seed(s): `mindagger` {fmt_pooled(*a)} on "
             f"`{e.suite}` with {100 * share:.1f} % of DAgger's states, `dagger` "
-            f"{fmt_pooled(*b)}: {verdict}")
+            f"{fmt_pooled(*b)}: {verdict}"
+            + (f" (among them {', '.join(flagged)}: see the page)" if flagged else ""))
+
+
+def slow_runs(spec: StudySpec, recs: dict, protocol: str) -> list:
+    """(variant, seed, updates, median) of each of ``protocol``'s runs that ended below 70 %
+    of its variant's median learner updates (:func:`pipeline.reporting.seeds.slow_runs`)."""
+    summaries = {name: stats.VariantSummary(name, [stats.SeedResult(
+        r.seed, 0, 0, updates=r.last("learner_updates")) for r in group])
+        for name, group in by_variant(spec, recs, protocol).items()}
+    return stats.slow_runs(summaries)
 
 
 def claims_table(spec: StudySpec, recs: dict) -> str:
@@ -312,8 +262,8 @@ def _measured(variant: str, group: list, evaluation: str) -> str:
 
 def runs_table(spec: StudySpec, recs: dict) -> str:
     lines = ["| run | trained | commit | host | learner updates | train minutes | CPU-minutes | "
-             "other processes' CPU-minutes while it trained |",
-             "|---|---|---|---|---:|---:|---:|---:|"]
+             "other processes' CPU-minutes while it trained | CPU |",
+             "|---|---|---|---|---:|---:|---:|---:|---|"]
     for key in sorted(recs):
         r = recs[key]
         started = next((p["started"] for p in r.host.get("parts", []) if p["what"] == "train"),
@@ -323,23 +273,25 @@ def runs_table(spec: StudySpec, recs: dict) -> str:
                      f"{r.host.get('commit', '?')} | {r.host.get('host', '?')} | "
                      f"{r.last('learner_updates'):,.0f} | {r.minutes():.1f} | "
                      f"{r.cpu_minutes():.1f} | "
-                     f"{f'{other:.1f}' if math.isfinite(other) else 'not measured'} |")
+                     f"{f'{other:.1f}' if math.isfinite(other) else 'not measured'} | "
+                     f"{r.cpus()} |")
     return "\n".join(lines) + "\n"
 
 
 def slow_notice(spec: StudySpec, recs: dict) -> str:
     out = []
     for p in spec.protocols:
-        summaries = {}
-        for name, group in by_variant(spec, recs, p.name).items():
-            summaries[name] = stats.VariantSummary(name, [stats.SeedResult(
-                r.seed, 0, 0, updates=r.last("learner_updates")) for r in group])
         out += [f"{p.name}/{n} seed {s}: {u:,.0f} learner updates, {100 * u / m:.0f} % of its "
-                f"variant's median" for n, s, u, m in stats.slow_runs(summaries)]
+                f"variant's median" for n, s, u, m in slow_runs(spec, recs, p.name)]
     text = ("No run ended below 70 % of its variant's median learner updates (none is named "
             "slow).\n") if not out else (
         "Slow runs (the host gave them fewer learner updates than their siblings: delete the "
         "record and the run and give the command again to redo one): " + "; ".join(out) + ".\n")
+    cpus = sorted({r.cpus() for r in recs.values()} - {"not recorded"})
+    if len(cpus) > 1:
+        text += (f"\nThese runs trained on {len(cpus)} kinds of CPU ({'; '.join(cpus)}): a "
+                 "minute budget buys a different number of learner updates on each, so "
+                 "compare runs of one CPU (the table above names each run's).\n")
     disturbed = [f"{r.protocol}/{r.variant}-seed{r.seed} ({r.other_cpu_minutes():.1f} "
                  f"CPU-minutes)" for _, r in sorted(recs.items()) if r.disturbed()]
     if disturbed:

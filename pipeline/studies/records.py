@@ -1,7 +1,7 @@
 """What a study keeps of each run, beside its results page: the run's own small files
 (``config.json``, ``metrics.csv``, the final evaluations, the episodes, the curve) and
-``host.json`` (host, commit, start and end, wall minutes, the host's and the run's own CPU
-minutes). The run directory (its
+``host.json`` (host, commit, and for each part — train, evaluate, curve — its start, wall
+minutes, the host's and the run's own CPU minutes and the CPU model). The run directory (its
 dataset, checkpoints, kept weights) stays under ``runs/``, outside the repository; the record
 is what a later session reads back, so a study spans sessions without its runs' gigabytes.
 """
@@ -79,6 +79,26 @@ def own_cpu_seconds() -> float:
     return total / os.sysconf("SC_CLK_TCK")
 
 
+def cpu_model() -> str:
+    """The host's CPU as ``/proc/cpuinfo`` names it, with its family, model and clock (hosts of
+    one name differ: a minute budget bought 3x fewer learner updates on one than another);
+    ``platform.processor()`` where there is no ``/proc/cpuinfo``."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or "?"
+    info = {}
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        info.setdefault(key.strip(), value.strip())  # the first core's
+    if "model name" not in info:
+        return platform.processor() or "?"
+    clock = info.get("cpu MHz", "")
+    clock = f", {float(clock):.0f} MHz" if clock.replace(".", "", 1).isdigit() else ""
+    return (f"{info['model name']} (family {info.get('cpu family', '?')}, model "
+            f"{info.get('model', '?')}{clock})")
+
+
 @contextlib.contextmanager
 def measured(path: Path, what: str):
     """Time ``what`` (``train``, ``evaluate``, ``curve``) of the run in ``path`` and add it to
@@ -96,7 +116,8 @@ def measured(path: Path, what: str):
                                                          time.localtime(start)),
                   "wall_minutes": round((time.time() - start) / 60, 2),
                   "cpu_minutes": round((host_cpu_seconds() - cpu) / 60, 2),
-                  "own_cpu_minutes": round((own_cpu_seconds() - own) / 60, 2)})
+                  "own_cpu_minutes": round((own_cpu_seconds() - own) / 60, 2),
+                  "cpu": cpu_model()})
     write_atomic(path / "host.json", (json.dumps(host, indent=1) + "\n").encode())
 
 

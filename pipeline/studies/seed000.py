@@ -73,9 +73,11 @@ DIFFERENCES = (
     "(α = 1) 'a large set of varied guiding trajectories' (§5). Our physics is deterministic "
     "and `paper` starts every run at the maze's start, so with α = 1 each pass repeats the "
     "same 20 expert paths (`ours` spawns half its runs anywhere).",
-    "Block types: in Minecraft a block type also changes how the agent moves across it (§4); "
-    "our textures change the look only (ice and mud are cells of a layout, the same in every "
-    "pass), so random block types are harder in the seed's world than in ours.",
+    "Block types: in Minecraft a block type also changes how the agent moves across it (§4), "
+    "and the random setting samples 69 of them (§5.2); our random textures change the look "
+    "only (ice and mud are cells of a layout, the same in every pass), drawn from the "
+    "training split of our wall and floor pools, so a random block changes less here than "
+    "in the seed's world.",
     "Evaluation: seed 000 plots the mean over its 10 test mazes after every pass (Figures "
     "5-6) and prints no final rate; we score the final weights once on each of 100 held-out "
     "courses (the kept weights for the minutes curve), so its figures are read off its plots, "

@@ -177,7 +177,8 @@ def test_a_run_counts_as_trained_only_once_its_budget_is_spent(tmp_path):
 def test_a_run_is_named_disturbed_when_other_processes_took_the_host(tiny_study, tmp_path):
     """host.json holds the host's busy CPU and the run's own; the page names a run whose
     training shared the host with other work (a test suite beside it)."""
-    from pipeline.studies.page import Record, slow_notice
+    from pipeline.studies.loaded import Record
+    from pipeline.studies.page import slow_notice
 
     page_path, kwargs, base = tiny_study
     host = json.loads((base / "runs" / "seed000-static" / "ours" / "mindagger-seed0"
@@ -232,3 +233,56 @@ def test_a_runs_own_cpu_counts_the_processes_below_it_and_nothing_else():
     before, wall = own_cpu_seconds(), time.time()
     time.sleep(1.0)
     assert own_cpu_seconds() - before < 0.3 * (time.time() - wall)
+
+
+def test_each_part_records_its_cpu_and_the_page_names_a_study_on_two_kinds(tiny_study,
+                                                                           tmp_path):
+    """A minute budget buys fewer learner updates on a slower CPU (3x fewer on one host of
+    ours than on another), so host.json names the CPU of every part and the page says when
+    a study's runs trained on more than one kind."""
+    from pipeline.studies import records
+    from pipeline.studies.loaded import Record
+    from pipeline.studies.page import runs_table, slow_notice
+
+    page_path, kwargs, base = tiny_study
+    host = json.loads((base / "runs" / "seed000-static" / "ours" / "mindagger-seed0"
+                       / "host.json").read_text())
+    assert host["parts"] and all(p["cpu"] == records.cpu_model() for p in host["parts"])
+    assert records.cpu_model() not in ("", "?")
+
+    def record(seed, cpu):
+        part = {"what": "train", "started": "x", "wall_minutes": 10.0, "cpu_minutes": 20.0,
+                "own_cpu_minutes": 20.0, **({} if cpu is None else {"cpu": cpu})}
+        return Record("ours", "dagger", seed, tmp_path, {"learner_updates": [5.0]}, {},
+                      {"cores": 2, "parts": [part]})
+
+    one = {("ours", "dagger", 0): record(0, "A"), ("ours", "dagger", 1): record(1, "A"),
+           ("ours", "dagger", 2): record(2, None)}
+    assert "kinds of CPU" not in slow_notice(STATIC, one)
+    assert "| A |" in runs_table(STATIC, one) and "| not recorded |" in runs_table(STATIC, one)
+    two = {**one, ("ours", "dagger", 2): record(2, "B")}
+    assert "trained on 2 kinds of CPU (A; B)" in slow_notice(STATIC, two)
+
+
+def test_the_headline_names_a_slow_or_disturbed_run_among_its_seeds(tmp_path):
+    """A run the page names slow (or disturbed) is pooled in the headline too; the README's
+    row says so instead of hiding it."""
+    from pipeline.studies.loaded import Record
+    from pipeline.studies.page import headline
+
+    name = STATIC.evaluations[0].name
+
+    def record(variant, seed, updates, own=20.0):
+        part = {"what": "train", "started": "x", "wall_minutes": 10.0, "cpu_minutes": 20.0,
+                "own_cpu_minutes": own}
+        return Record("ours", variant, seed, tmp_path,
+                      {"learner_updates": [updates], "dataset_size": [100.0]},
+                      {name: {"successes": 9, "episodes": 10}}, {"cores": 2, "parts": [part]})
+
+    recs = {("ours", v, s): record(v, s, 1000.0) for v in ("mindagger", "dagger")
+            for s in range(3)}
+    assert "among them" not in headline(STATIC, recs)
+    recs[("ours", "dagger", 2)] = record("dagger", 2, 300.0)
+    recs[("ours", "mindagger", 1)] = record("mindagger", 1, 1000.0, own=15.0)
+    line = headline(STATIC, recs)
+    assert "among them dagger seed 2 slow, mindagger seed 1 disturbed: see the page" in line
