@@ -56,6 +56,20 @@ def _stopped(process: subprocess.Popen, send) -> tuple[int, float, str]:
     return process.returncode, time.monotonic() - start, err
 
 
+def _catching(process: subprocess.Popen, signum: int, timeout: float = 60.0) -> None:
+    """Wait until ``process`` has installed its own handler for ``signum`` (the caught-signal
+    mask in ``/proc/<pid>/status``): a fixed sleep is too short where imports are slow."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and process.poll() is None:
+        status = Path(f"/proc/{process.pid}/status").read_text()
+        caught = int(next(x for x in status.splitlines() if x.startswith("SigCgt:")).split()[1], 16)
+        if caught >> (signum - 1) & 1:
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"the process installed no {signal.Signals(signum).name} handler "
+                         f"within {timeout:.0f} s: {process.poll()=}")
+
+
 def _group_gone(pgid: int, grace: float = 5.0) -> list[str]:
     """The processes still in the run's group after ``grace`` seconds (none expected)."""
     end = time.monotonic() + grace
@@ -151,7 +165,8 @@ def test_an_evaluation_stops_at_the_first_ctrl_c_and_writes_nothing(tmp_path):
 def test_fenet_training_stops_at_sigterm_and_saves_no_half_trained_fenet(tmp_path):
     process = _command(tmp_path, "pipeline.worlds.buzzwire.fenet", f"RUN={tmp_path / 'f'}",
                        "minutes=2", "images=64", "size=16")
-    time.sleep(6.0)  # rendering its views or training
+    _catching(process, signal.SIGTERM)
+    time.sleep(2.0)  # rendering its views or training
     rc, seconds, err = _stopped(process, lambda: os.kill(process.pid, signal.SIGTERM))
     assert rc == 143 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
     assert "stopped by SIGTERM: no FENet saved" in err
