@@ -14,11 +14,9 @@ node bumps at every env step (:class:`~collectors.watchdog.Heartbeat` reads them
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import ctypes.util
 import json
-import multiprocessing
 import os
 import select
 import signal
@@ -34,11 +32,10 @@ from torchrl.data import Unbounded
 from torchrl.envs import EnvBase
 from torchrl.envs.transforms import InitTracker, Transform
 
+from collectors.start import GL_THREAD_VARIABLES
+
 #: Set in each worker by :class:`WorkerInit`; read by :class:`ReportingCollector`.
 _WORKER = {"status_dir": None}
-
-GL_THREAD_VARIABLES = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
-                       "OPENBLAS_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 
 def status_path(status_dir: str | Path, node: int) -> Path:
@@ -63,84 +60,6 @@ def write_json(path: Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
-@contextlib.contextmanager
-def child_environment(threads: int):
-    """Set the thread caps in ``os.environ`` while workers are spawned, then restore it.
-
-    Spawned workers inherit the parent's environment at start-up, before they import anything:
-    Mesa reads ``LP_NUM_THREADS`` when it loads, which happens while a worker unpickles its env
-    factory, too early for :class:`WorkerInit`. ``threads`` caps torch/BLAS; llvmpipe gets
-    ``LP_NUM_THREADS=0`` (no rasteriser thread: see :mod:`envs.gl`). Variables the user set are
-    kept.
-    """
-    added = [name for name in GL_THREAD_VARIABLES if name not in os.environ]
-    for name in added:  # llvmpipe rasterises in the worker's own thread (see envs.gl)
-        os.environ[name] = "0" if name == "LP_NUM_THREADS" else str(int(threads))
-    try:
-        yield
-    finally:
-        for name in added:
-            os.environ.pop(name, None)
-
-
-#: What the fork server imports once (:func:`mp_context`): a node or an evaluation process then
-#: starts in about 0.1 s instead of importing torch, tensordict and torchrl again (5-10 s on 2
-#: busy CPUs). Nothing here renders: each child sets GL up after its fork (see envs.gl).
-PRELOAD = ("torch", "tensordict", "torchrl.collectors", "torchrl.envs", "torchrl.data")
-#: How node and evaluation processes start: 'forkserver' (default) or 'spawn'.
-START_METHOD = os.environ.get("MINDAGGER_START_METHOD", "forkserver")
-
-
-def mp_context(method: str | None = None):
-    """The multiprocessing context of the nodes and the evaluation process.
-
-    'forkserver' (the default; ``MINDAGGER_START_METHOD=spawn`` picks spawn) has spawn's
-    semantics (a fresh interpreter's state, the main module re-imported, nothing inherited
-    from a parent that has rendered) without its start-up cost: the server imports
-    :data:`PRELOAD` once. It is started here under :func:`child_environment`'s thread caps,
-    which its children inherit (a forked child does not see later changes of the parent's
-    ``os.environ``).
-    """
-    method = method or START_METHOD
-    if method not in ("forkserver", "spawn"):
-        raise ValueError(f"MINDAGGER_START_METHOD={method!r}: use 'forkserver' or 'spawn'")
-    if method == "forkserver":
-        from multiprocessing import forkserver
-
-        multiprocessing.set_forkserver_preload(list(PRELOAD))  # read when the server starts
-        with child_environment(1), _sigint_ignored():
-            forkserver.ensure_running()
-    return multiprocessing.get_context(method)
-
-
-@contextlib.contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while the fork server starts: the server, and every child it forks (the
-    nodes, the evaluation process, a study's workers), then ignore it from their first
-    instruction. A terminal's Ctrl-C reaches the whole process group; the main process stops
-    its children in order, and a child interrupted mid-import would print a traceback."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-@contextlib.contextmanager
-def global_start_method(method: str | None = None):
-    """TorchRL's collectors start their workers with the *global* start method, which
-    ``import torchrl`` sets to 'spawn': set :func:`mp_context`'s for the ``with`` block (while
-    the collector starts its workers), then restore the program's."""
-    ctx = mp_context(method)
-    previous = multiprocessing.get_start_method(allow_none=True)
-    multiprocessing.set_start_method(ctx.get_start_method(), force=True)
-    try:
-        yield ctx
-    finally:
-        multiprocessing.set_start_method(previous, force=True)
 
 
 class WorkerInit:

@@ -33,6 +33,7 @@ from torchrl.envs import EnvBase
 from torchrl.weight_update import SharedMemWeightSyncScheme
 
 from collectors import _worker
+from collectors import start as _start
 from collectors.dataset import dataset_dir, save_dataset, write_filter_of
 from collectors.policy import MixturePolicy
 from collectors.watchdog import AgentNodeError, Heartbeat, death_reason
@@ -118,7 +119,7 @@ class AgentNodes:
             self.dataset.set_rng(None)
         scheme = self._scheme = SharedMemWeightSyncScheme()
         try:
-            with _worker.global_start_method(), _worker.child_environment(worker_threads):
+            with _start.global_start_method(), _start.child_environment(worker_threads):
                 return self._spawn(env_factory, frames_per_batch, max_steps_per_run,
                                    worker_threads, scheme, collector_kwargs)
         except BaseException:

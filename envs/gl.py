@@ -30,6 +30,8 @@ import os
 import sys
 
 _CANDIDATES = (("egl", ("EGL",)), ("osmesa", ("OSMesa",)))
+#: The off-screen backends this package sets up (``MUJOCO_GL``).
+BACKENDS = tuple(name for name, _ in _CANDIDATES)
 FIX = ("install Mesa's EGL (apt-get install libegl1 libgl1-mesa-dri) or OSMesa (apt-get install "
        "libosmesa6) and/or set MUJOCO_GL=egl|osmesa")
 FORK_FIX = ("start the workers with 'spawn' or 'forkserver' (gymnasium.make_vec(..., "

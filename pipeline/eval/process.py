@@ -17,7 +17,8 @@ from collections.abc import Mapping
 
 import torch
 
-from collectors._worker import child_environment, die_with_parent, mp_context
+from collectors._worker import die_with_parent
+from collectors.start import child_environment, mp_context
 from pipeline.eval.session import EvalSession, EvalSpec
 from pipeline.eval.weights import snapshot_weights
 

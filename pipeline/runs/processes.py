@@ -6,7 +6,7 @@ from __future__ import annotations
 import queue
 import traceback
 
-from collectors._worker import mp_context
+from collectors.start import mp_context
 from pipeline.runs import stop
 
 

@@ -129,10 +129,10 @@ def _parent_and_modules(queue):
 def test_workers_start_from_the_fork_server_and_the_programs_start_method_stays():
     import multiprocessing
 
-    from collectors import _worker
+    from collectors import start
 
     before = multiprocessing.get_start_method()  # 'spawn': import torchrl sets it
-    with _worker.global_start_method() as ctx:
+    with start.global_start_method() as ctx:
         assert multiprocessing.get_start_method() == "forkserver"
         queue = ctx.Queue()
         child = ctx.Process(target=_parent_and_modules, args=(queue,))
@@ -142,4 +142,36 @@ def test_workers_start_from_the_fork_server_and_the_programs_start_method_stays(
     assert multiprocessing.get_start_method() == before
     assert parent != os.getpid() and preloaded  # forked by the server, torchrl already there
     with pytest.raises(ValueError, match="MINDAGGER_START_METHOD='fork'"):
-        _worker.mp_context("fork")
+        start.mp_context("fork")
+
+
+_PRESTART = """
+import multiprocessing, sys
+from multiprocessing import forkserver
+from pipeline.__main__ import _prestart, build_parser
+def server():
+    return forkserver._forkserver._forkserver_pid is not None
+bad = build_parser("mindagger").parse_args(["train", "--algo", "mindagger", "optim.lr=abc"])
+_prestart(bad, {"optim.lr": "abc"})  # a bad option: its error line, no server
+started_on_bad = server()
+good = build_parser("mindagger").parse_args(["train", "--algo", "mindagger"])
+_prestart(good, {})
+torch_before = "torch" in sys.modules
+unset = multiprocessing.get_start_method(allow_none=True)
+import torchrl  # sets 'spawn' where the program set nothing
+print(started_on_bad, server(), torch_before, unset, multiprocessing.get_start_method())
+"""
+
+
+def test_the_command_line_starts_the_fork_server_first_and_leaves_the_start_method_unset():
+    """``python -m pipeline train`` with good options starts the fork server before it imports
+    torch (the server imports on the other core meanwhile), one with a bad option does not;
+    starting it must not fix the program's start method, or ``import torchrl`` cannot set
+    'spawn' and a lock it makes fails to reach a node."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _PRESTART], capture_output=True, text=True,
+                         timeout=120, env={**os.environ, "MUJOCO_GL": "egl"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "True", "False", "None", "spawn"], out.stdout

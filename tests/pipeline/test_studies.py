@@ -214,7 +214,7 @@ def test_a_runs_own_cpu_counts_the_processes_below_it_and_nothing_else():
     import sys
     import time
 
-    from collectors._worker import mp_context
+    from collectors.start import mp_context
     from pipeline.studies.records import own_cpu_seconds
 
     ctx = mp_context()
