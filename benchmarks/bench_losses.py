@@ -129,20 +129,16 @@ def _actor_critic_case(loss_cls, ppo: bool):
 
 def optimiser_case():
     """The run's learner step (24x64 frames, compass, NLL) with the pipeline's optimiser
-    (``parts.make_optimiser``: fused Adam) against PyTorch's default per-parameter Adam loop."""
+    (``parts.make_optimiser``: fused Adam) against PyTorch's default per-parameter Adam loop;
+    its first column is the host speed a study records (``pipeline.studies.speed``)."""
     import copy
 
-    from pipeline.build import parts
     from pipeline.config.resolve import make_config
+    from pipeline.studies.speed import reference_step
 
-    cfg = make_config("mindagger", {})
-    policy = make_seed000_policy(in_hw=(24, 64), compass=True)
-    other = copy.deepcopy(policy)
-    td = fake_transitions(BATCH, (24, 64))
-    td["compass"] = torch.nn.functional.normalize(torch.randn(BATCH, 2), dim=-1)
-    loss_a, loss_b = NLLLoss(policy), NLLLoss(other)
-    opt_a = parts.make_optimiser(cfg, loss_a.parameters())
-    opt_b = torch.optim.Adam(loss_b.parameters(), cfg.optim.lr)
+    loss_a, opt_a, td = reference_step()
+    loss_b = copy.deepcopy(loss_a)
+    opt_b = torch.optim.Adam(loss_b.parameters(), make_config("mindagger", {}).optim.lr)
     return (lambda: _step(opt_a, loss_a(td)["loss_nll"]),
             lambda: _step(opt_b, loss_b(td)["loss_nll"]))
 

@@ -58,6 +58,15 @@ class Record:
                         if p["what"] == what})
         return " + ".join(names) or "not recorded"
 
+    def speed(self) -> str:
+        """The host's speed measured before it trained (:mod:`pipeline.studies.speed`), per
+        training part ('not recorded' for records made before it was)."""
+        from pipeline.studies.speed import KEY
+
+        found = [f"{p[KEY]:.1f}" for p in self.host.get("parts", [])
+                 if p["what"] == "train" and p.get(KEY)]
+        return " + ".join(found) or "not recorded"
+
     def disturbed(self) -> bool:
         """Other processes took more than :data:`DISTURBED_SHARE` of the host's cores while
         the run trained (not known for records without ``own_cpu_minutes``: False)."""

@@ -262,8 +262,8 @@ def _measured(variant: str, group: list, evaluation: str) -> str:
 
 def runs_table(spec: StudySpec, recs: dict) -> str:
     lines = ["| run | trained | commit | host | learner updates | train minutes | CPU-minutes | "
-             "other processes' CPU-minutes while it trained | CPU |",
-             "|---|---|---|---|---:|---:|---:|---:|---|"]
+             "other processes' CPU-minutes while it trained | CPU | learner's step, updates/s |",
+             "|---|---|---|---|---:|---:|---:|---:|---|---:|"]
     for key in sorted(recs):
         r = recs[key]
         started = next((p["started"] for p in r.host.get("parts", []) if p["what"] == "train"),
@@ -274,7 +274,7 @@ def runs_table(spec: StudySpec, recs: dict) -> str:
                      f"{r.last('learner_updates'):,.0f} | {r.minutes():.1f} | "
                      f"{r.cpu_minutes():.1f} | "
                      f"{f'{other:.1f}' if math.isfinite(other) else 'not measured'} | "
-                     f"{r.cpus()} |")
+                     f"{r.cpus()} | {r.speed()} |")
     return "\n".join(lines) + "\n"
 
 

@@ -100,11 +100,12 @@ def cpu_model() -> str:
 
 
 @contextlib.contextmanager
-def measured(path: Path, what: str):
+def measured(path: Path, what: str, **extra):
     """Time ``what`` (``train``, ``evaluate``, ``curve``) of the run in ``path`` and add it to
     its ``host.json``: wall minutes, the host's busy CPU minutes meanwhile (everything the host
     ran) and the run's own (this process and its children): what other processes took of the
-    host while the run went is their difference."""
+    host while the run went is their difference; ``extra`` fields go into the part too (the
+    host's speed, :mod:`pipeline.studies.speed`)."""
     start, cpu, own = time.time(), host_cpu_seconds(), own_cpu_seconds()
     yield
     host = read_host(path)
@@ -117,7 +118,7 @@ def measured(path: Path, what: str):
                   "wall_minutes": round((time.time() - start) / 60, 2),
                   "cpu_minutes": round((host_cpu_seconds() - cpu) / 60, 2),
                   "own_cpu_minutes": round((own_cpu_seconds() - own) / 60, 2),
-                  "cpu": cpu_model()})
+                  "cpu": cpu_model(), **extra})
     write_atomic(path / "host.json", (json.dumps(host, indent=1) + "\n").encode())
 
 

@@ -10,7 +10,11 @@ the hours then touches every variant alike):
    where it was cut off), driven on each of the study's evaluations, its kept in-run weights
    scored for the curve variants, and its record written;
 
-then the page ``<results>/<study>.md`` and its figures are written from every record of the
+A slot to train is preceded by a measure of the host's speed (once per call), recorded with
+the run; a minute-budgeted slot on a host far from its protocol's records is refused before
+anything trains (:mod:`pipeline.studies.speed`).
+
+Then the page ``<results>/<study>.md`` and its figures are written from every record of the
 study (:mod:`pipeline.studies.page`), whatever this call ran. Ctrl-C or SIGTERM stops the
 current run (it resumes next time) and writes the page of what is done.
 """
@@ -50,7 +54,7 @@ def slot(spec: StudySpec, protocol: str, variant: str, seed: int, results: Path,
 
 def study_options(overrides: dict) -> dict:
     """Take ``make study``'s own keys (``protocols``, ``variants``, ``seeds``, ``results``,
-    ``runs``, ``layouts``) out of ``overrides``; what is left are training options for every
+    ``runs``, ``layouts``, ``host_check``) out of ``overrides``; what is left are training options for every
     run (they are recorded in each run's config, and a record made without them is refused)."""
     out = {}
     for key in ("protocols", "variants"):
@@ -63,6 +67,12 @@ def study_options(overrides: dict) -> dict:
     for key in ("results", "runs"):
         if key in overrides:
             out[key] = Path(overrides.pop(key))
+    if "host_check" in overrides:
+        value = str(overrides.pop("host_check")).lower()
+        if value not in ("true", "false"):
+            raise ConfigError(f"host_check={value!r}: give true (refuse a host far from the "
+                              "records' speed for a minute budget) or false")
+        out["host_check"] = value == "true"
     if "layouts" in overrides:
         value = str(overrides.pop("layouts"))
         if not value.isdigit():
@@ -78,7 +88,8 @@ _FIX = ("delete that folder to make it again with these options, or give the opt
 
 def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=None,
               results: Path = Path("docs/results"), runs: Path = Path("runs/studies"),
-              layouts: int = 0, command: str = "", readme: Path | None = None) -> Path:
+              layouts: int = 0, command: str = "", readme: Path | None = None,
+              host_check: bool = True) -> Path:
     """Train, evaluate and record what ``spec`` lacks among the (protocol, variant, seed)
     asked for (default: all), then write its page (and, with ``readme``, the study's row of
     that README's results table); returns the page's path."""
@@ -98,9 +109,10 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
                 for where in (s.record, s.run):
                     making.check_earlier(where, config, _FIX)
                 todo.append((s, config))
+    speed = host_speed(spec, todo, Path(results), host_check)
     try:
         for s, config in todo:
-            run_slot(spec, s, config, layouts)
+            run_slot(spec, s, config, layouts, speed)
             stop.raise_if_asked()
     finally:
         page = write_page(spec, Path(results), command=command)
@@ -109,12 +121,36 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
     return page
 
 
-def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0) -> None:
+def host_speed(spec: StudySpec, todo, results: Path, host_check: bool = True) -> float | None:
+    """The host's speed (:mod:`pipeline.studies.speed`), measured once when a slot is to train;
+    with ``host_check``, a host far from the speed of a protocol's records is refused for its
+    minute-budgeted slots, before anything trains."""
+    from pipeline.studies import speed as host
+
+    training = [(s, config) for s, config in todo
+                if not records.is_complete(s.record, spec.record_files(s.variant))
+                and making.needs_training(s.run, spec.evaluations)]
+    if not training:
+        return None
+    value = host.host_speed()
+    print(f"study: this host runs the learner's step at {value:.1f} updates/s", flush=True)
+    checked = set()
+    for s, config in training:
+        if host_check and config.budget.minutes > 0 and s.protocol not in checked:
+            checked.add(s.protocol)
+            folder = results / spec.name / s.protocol
+            hosts = [records.read_host(r) for r in sorted(folder.glob("*")) if r.is_dir()]
+            host.check_speed(value, host.recorded_speeds(hosts), f"{spec.name}'s {s.protocol}")
+    return value
+
+
+def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0,
+             speed: float | None = None) -> None:
     """Make the record of one slot, reusing whatever an earlier call left."""
     if records.is_complete(s.record, spec.record_files(s.variant)):
         print(f"study: {s.label} is done already ({s.record}), reused", flush=True)
         return
-    if not making.make_run(s.run, config, spec.evaluations, layouts):
+    if not making.make_run(s.run, config, spec.evaluations, layouts, speed=speed):
         return  # stopped when asked: it resumes next time
     if s.variant in spec.curve:
         making.score_curve(s.run, spec.evaluations[0], layouts)

@@ -243,12 +243,16 @@ def test_each_part_records_its_cpu_and_the_page_names_a_study_on_two_kinds(tiny_
     from pipeline.studies import records
     from pipeline.studies.loaded import Record
     from pipeline.studies.page import runs_table, slow_notice
+    from pipeline.studies.speed import KEY
 
     page_path, kwargs, base = tiny_study
     host = json.loads((base / "runs" / "seed000-static" / "ours" / "mindagger-seed0"
                        / "host.json").read_text())
     assert host["parts"] and all(p["cpu"] == records.cpu_model() for p in host["parts"])
     assert records.cpu_model() not in ("", "?")
+    trains = [p for p in host["parts"] if p["what"] == "train"]  # the speed measured first
+    assert trains and all(p[KEY] > 0 for p in trains)
+    assert f"| {trains[0][KEY]:.1f} |" in page_path.read_text()  # in the runs table
 
     def record(seed, cpu):
         part = {"what": "train", "started": "x", "wall_minutes": 10.0, "cpu_minutes": 20.0,

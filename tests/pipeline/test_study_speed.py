@@ -1,0 +1,79 @@
+"""A study's minute budget is one budget only on hosts of one speed: the host's speed is
+measured before a run trains and recorded with it, and a host far from the speed of a
+protocol's records is refused (``host_check=false`` overrides) before anything trains."""
+
+import json
+import math
+
+import pytest
+
+from pipeline.config.errors import ConfigError
+from pipeline.studies import making, runner, speed
+from pipeline.studies.seed000 import STATIC
+
+#: One tiny minute-budgeted run of the study (it never trains here: refused, or stubbed).
+MINUTES = {"budget.minutes": "0.1", "world.image_size": "16,32", "eval.layouts": "1"}
+
+
+def _recorded(results, value):
+    """A record of `ours` made on a host of speed ``value``."""
+    record = results / STATIC.name / "ours" / "dagger-seed0"
+    record.mkdir(parents=True)
+    part = {"what": "train", "started": "x", "wall_minutes": 1.0, speed.KEY: value}
+    (record / "host.json").write_text(json.dumps({"parts": [part]}))
+
+
+def _study(tmp_path, **kwargs):
+    return runner.run_study(STATIC, protocols=("ours",), variants=("mindagger",), seeds=(0,),
+                            extra=dict(MINUTES), results=tmp_path / "results",
+                            runs=tmp_path / "runs", **kwargs)
+
+
+def test_the_host_speed_is_the_learner_step_on_one_thread():
+    import torch
+
+    threads = torch.get_num_threads()
+    value = speed.host_speed(seconds=0.3)
+    assert math.isfinite(value) and value > 0.5  # a 24x64 step takes well under 2 s
+    assert torch.get_num_threads() == threads  # the program's threads are given back
+
+
+def test_a_host_far_from_the_records_speed_is_refused_before_anything_trains(tmp_path,
+                                                                             monkeypatch):
+    _recorded(tmp_path / "results", 20.0)
+    monkeypatch.setattr(speed, "host_speed", lambda seconds=2.0: 11.0)
+    trained = []
+    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(k) or {})
+    with pytest.raises(ConfigError, match=r"11\.0 updates/s.*20\.0 \(median\).*host_check=false"):
+        _study(tmp_path)
+    assert not trained and not (tmp_path / "runs" / STATIC.name / "ours").exists()
+    _study(tmp_path, host_check=False)  # asked to train anyway: it does, and records the speed
+    assert [k["speed"] for k in trained] == [11.0]
+
+
+def test_a_host_near_the_records_speed_or_a_first_record_trains_and_records_its_speed(
+        tmp_path, monkeypatch):
+    monkeypatch.setattr(speed, "host_speed", lambda seconds=2.0: 17.0)
+    trained = []
+    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(k) or {})
+    _study(tmp_path)  # nothing recorded yet: this host is the first
+    _recorded(tmp_path / "results", 20.0)
+    _study(tmp_path)  # 85 % of the records' speed: inside the tolerance
+    assert [k["speed"] for k in trained] == [17.0, 17.0]
+
+
+def test_a_budget_in_updates_is_not_checked(tmp_path, monkeypatch):
+    _recorded(tmp_path / "results", 20.0)
+    monkeypatch.setattr(speed, "host_speed", lambda seconds=2.0: 5.0)
+    trained = []
+    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(k) or {})
+    runner.run_study(STATIC, protocols=("ours",), variants=("mindagger",), seeds=(0,),
+                     extra={**MINUTES, "budget.minutes": "0", "budget.learner_updates": "20"},
+                     results=tmp_path / "results", runs=tmp_path / "runs")
+    assert [k["speed"] for k in trained] == [5.0]
+
+
+def test_host_check_is_a_study_option():
+    assert runner.study_options({"host_check": "false"}) == {"host_check": False}
+    with pytest.raises(ConfigError, match="host_check='maybe'"):
+        runner.study_options({"host_check": "maybe"})
