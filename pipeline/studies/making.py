@@ -64,16 +64,16 @@ def trained(path: Path) -> bool:
         run.config, state["counters"], state["counters"]["wall_seconds"]) >= 1.0
 
 
-def train(path: Path, config, tag: str, speed: float | None = None) -> None:
+def train(path: Path, config, tag: str) -> None:
     """Train the run in ``path`` (``config`` places it there), resuming a cut-off one; its
-    wall and CPU minutes (and the host's ``speed``, when measured) are appended to its
-    ``host.json``."""
+    wall and CPU minutes, and the host's speed measured just before
+    (:mod:`pipeline.studies.speed`), are appended to its ``host.json``."""
     from pipeline.loops.train import train as train_run
-    from pipeline.studies.speed import KEY
+    from pipeline.studies import speed
 
     resume = (path / "config.json").exists()
     print(f"{tag}: {'resuming' if resume else 'training'} {path}", flush=True)
-    with records.measured(path, "train", **({KEY: speed} if speed else {})):
+    with records.measured(path, "train", **{speed.KEY: speed.host_speed()}):
         train_run(RunDir.resume(path) if resume else RunDir.create(config))
 
 
@@ -112,8 +112,7 @@ def needs_training(path: Path, evaluations) -> bool:
     return not all((path / e.file).exists() for e in evaluations) and not trained(path)
 
 
-def make_run(path: Path, config, evaluations, layouts: int = 0, tag: str = "study",
-             speed: float | None = None) -> dict:
+def make_run(path: Path, config, evaluations, layouts: int = 0, tag: str = "study") -> dict:
     """Train the run in ``path`` unless it is trained, then drive it on each of
     ``evaluations`` not yet driven; ``{evaluation name: metrics}``, or ``{}`` when a stop was
     asked for during training (the run resumes next time)."""
@@ -122,7 +121,7 @@ def make_run(path: Path, config, evaluations, layouts: int = 0, tag: str = "stud
     elif trained(path):
         print(f"{tag}: {path.name} is trained already, evaluating it", flush=True)
     else:
-        train(path, config, tag, speed)
+        train(path, config, tag)
         if stop.asked():
             return {}
     return {e.name: evaluate(path, e, layouts, tag=tag) for e in evaluations}

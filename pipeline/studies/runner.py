@@ -10,9 +10,9 @@ the hours then touches every variant alike):
    where it was cut off), driven on each of the study's evaluations, its kept in-run weights
    scored for the curve variants, and its record written;
 
-A slot to train is preceded by a measure of the host's speed (once per call), recorded with
-the run; a minute-budgeted slot on a host far from its protocol's records is refused before
-anything trains (:mod:`pipeline.studies.speed`).
+Each run records the host's speed measured before it trains; a minute-budgeted slot on a host
+far from the speed of its protocol's records is refused before anything trains
+(:mod:`pipeline.studies.speed`).
 
 Then the page ``<results>/<study>.md`` and its figures are written from every record of the
 study (:mod:`pipeline.studies.page`), whatever this call ran. Ctrl-C or SIGTERM stops the
@@ -109,10 +109,11 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
                 for where in (s.record, s.run):
                     making.check_earlier(where, config, _FIX)
                 todo.append((s, config))
-    speed = host_speed(spec, todo, Path(results), host_check)
+    if host_check:
+        check_host(spec, todo, Path(results))
     try:
         for s, config in todo:
-            run_slot(spec, s, config, layouts, speed)
+            run_slot(spec, s, config, layouts)
             stop.raise_if_asked()
     finally:
         page = write_page(spec, Path(results), command=command)
@@ -121,36 +122,30 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
     return page
 
 
-def host_speed(spec: StudySpec, todo, results: Path, host_check: bool = True) -> float | None:
-    """The host's speed (:mod:`pipeline.studies.speed`), measured once when a slot is to train;
-    with ``host_check``, a host far from the speed of a protocol's records is refused for its
-    minute-budgeted slots, before anything trains."""
+def check_host(spec: StudySpec, todo, results: Path) -> None:
+    """Refuse a host far from the speed of a protocol's records (:mod:`pipeline.studies.speed`,
+    measured once) for the minute-budgeted slots of ``todo`` that are to train."""
     from pipeline.studies import speed as host
 
-    training = [(s, config) for s, config in todo
-                if not records.is_complete(s.record, spec.record_files(s.variant))
-                and making.needs_training(s.run, spec.evaluations)]
-    if not training:
-        return None
+    protocols = sorted({s.protocol for s, config in todo if config.budget.minutes > 0
+                        and not records.is_complete(s.record, spec.record_files(s.variant))
+                        and making.needs_training(s.run, spec.evaluations)})
+    if not protocols:
+        return
     value = host.host_speed()
     print(f"study: this host runs the learner's step at {value:.1f} updates/s", flush=True)
-    checked = set()
-    for s, config in training:
-        if host_check and config.budget.minutes > 0 and s.protocol not in checked:
-            checked.add(s.protocol)
-            folder = results / spec.name / s.protocol
-            hosts = [records.read_host(r) for r in sorted(folder.glob("*")) if r.is_dir()]
-            host.check_speed(value, host.recorded_speeds(hosts), f"{spec.name}'s {s.protocol}")
-    return value
+    for protocol in protocols:
+        folder = results / spec.name / protocol
+        hosts = [records.read_host(r) for r in sorted(folder.glob("*")) if r.is_dir()]
+        host.check_speed(value, host.recorded_speeds(hosts), f"{spec.name}'s {protocol}")
 
 
-def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0,
-             speed: float | None = None) -> None:
+def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0) -> None:
     """Make the record of one slot, reusing whatever an earlier call left."""
     if records.is_complete(s.record, spec.record_files(s.variant)):
         print(f"study: {s.label} is done already ({s.record}), reused", flush=True)
         return
-    if not making.make_run(s.run, config, spec.evaluations, layouts, speed=speed):
+    if not making.make_run(s.run, config, spec.evaluations, layouts):
         return  # stopped when asked: it resumes next time
     if s.variant in spec.curve:
         making.score_curve(s.run, spec.evaluations[0], layouts)

@@ -41,7 +41,7 @@ def reference_step():
     return loss, parts.make_optimiser(make_config("mindagger", {}), loss.parameters()), batch
 
 
-def host_speed(seconds: float = 2.0) -> float:
+def host_speed(seconds: float = 1.0) -> float:
     """Updates/s of :func:`reference_step` on one thread (from the median step time, after a
     warm-up: first calls are ~10x slower)."""
     import torch

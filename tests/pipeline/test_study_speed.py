@@ -1,6 +1,7 @@
 """A study's minute budget is one budget only on hosts of one speed: the host's speed is
-measured before a run trains and recorded with it, and a host far from the speed of a
-protocol's records is refused (``host_check=false`` overrides) before anything trains."""
+measured before each run trains and recorded with it (the tiny study of test_studies.py checks
+that), and a host far from the speed of a protocol's records is refused
+(``host_check=false`` overrides) before anything trains."""
 
 import json
 import math
@@ -38,39 +39,41 @@ def test_the_host_speed_is_the_learner_step_on_one_thread():
     assert torch.get_num_threads() == threads  # the program's threads are given back
 
 
+def _stubs(monkeypatch, value):
+    """The host's speed set to ``value``; ``make_run`` recording its calls instead of training.
+    Returns (calls of host_speed, calls of make_run)."""
+    measured, trained = [], []
+    monkeypatch.setattr(speed, "host_speed", lambda seconds=1.0: measured.append(1) or value)
+    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(a[0]) or {})
+    return measured, trained
+
+
 def test_a_host_far_from_the_records_speed_is_refused_before_anything_trains(tmp_path,
                                                                              monkeypatch):
     _recorded(tmp_path / "results", 20.0)
-    monkeypatch.setattr(speed, "host_speed", lambda seconds=2.0: 11.0)
-    trained = []
-    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(k) or {})
+    measured, trained = _stubs(monkeypatch, 11.0)
     with pytest.raises(ConfigError, match=r"11\.0 updates/s.*20\.0 \(median\).*host_check=false"):
         _study(tmp_path)
     assert not trained and not (tmp_path / "runs" / STATIC.name / "ours").exists()
-    _study(tmp_path, host_check=False)  # asked to train anyway: it does, and records the speed
-    assert [k["speed"] for k in trained] == [11.0]
+    _study(tmp_path, host_check=False)  # asked to train anyway: it does
+    assert len(trained) == 1
 
 
-def test_a_host_near_the_records_speed_or_a_first_record_trains_and_records_its_speed(
-        tmp_path, monkeypatch):
-    monkeypatch.setattr(speed, "host_speed", lambda seconds=2.0: 17.0)
-    trained = []
-    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(k) or {})
+def test_a_host_near_the_records_speed_or_a_first_record_trains(tmp_path, monkeypatch):
+    measured, trained = _stubs(monkeypatch, 17.0)
     _study(tmp_path)  # nothing recorded yet: this host is the first
     _recorded(tmp_path / "results", 20.0)
     _study(tmp_path)  # 85 % of the records' speed: inside the tolerance
-    assert [k["speed"] for k in trained] == [17.0, 17.0]
+    assert len(trained) == 2 and len(measured) == 2  # measured once per call
 
 
 def test_a_budget_in_updates_is_not_checked(tmp_path, monkeypatch):
     _recorded(tmp_path / "results", 20.0)
-    monkeypatch.setattr(speed, "host_speed", lambda seconds=2.0: 5.0)
-    trained = []
-    monkeypatch.setattr(making, "make_run", lambda *a, **k: trained.append(k) or {})
+    measured, trained = _stubs(monkeypatch, 5.0)
     runner.run_study(STATIC, protocols=("ours",), variants=("mindagger",), seeds=(0,),
                      extra={**MINUTES, "budget.minutes": "0", "budget.learner_updates": "20"},
                      results=tmp_path / "results", runs=tmp_path / "runs")
-    assert [k["speed"] for k in trained] == [5.0]
+    assert len(trained) == 1 and not measured
 
 
 def test_host_check_is_a_study_option():
