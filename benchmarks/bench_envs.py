@@ -1,5 +1,5 @@
-"""World benchmarks: step vs render-only rate, reset time, depth cost,
-and the training policy's success on every layout of every course suite.
+"""World benchmarks: step vs render-only rate, reset time, depth cost, the cost of building a
+world, and the training policy's success on every layout of every course suite.
 
 Run with ``make bench`` (or ``.venv/bin/python benchmarks/bench_envs.py [--quick]``). The
 rate figures pin this process and llvmpipe to one core, as the targets ask.
@@ -95,6 +95,20 @@ def reset_median(resets: int) -> dict:
             1000 * statistics.median(times)}
 
 
+def build_times(worlds: int) -> dict:
+    """CPU ms to build a world and render its first frame: the first of the process (compiling
+    the model, making the thread's GL context) and the median of the later ones (a copy of the
+    compiled model and a MuJoCo context in the shared GL context; envs.world, envs.render)."""
+    times = []
+    for seed in range(worlds + 1):
+        start = CLOCK()
+        NavTask(NavConfig(suite="course-train", image_size=(120, 160), textures="random"),
+                seed=seed).reset()
+        times.append(CLOCK() - start)
+    return {"world built + first frame, first of the process, ms": 1000 * times[0],
+            "world built + first frame, later ones, median ms": 1000 * statistics.median(times[1:])}
+
+
 def success(suite: str, textures: str) -> float:
     task = NavTask(NavConfig(suite=suite, textures=textures, depth=False, image_size=(32, 32)),
                    seed=0)
@@ -109,7 +123,8 @@ def main() -> None:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     except (AttributeError, OSError):
         print("(could not pin to one core)")
-    rows = {**step_vs_render(500 if args.quick else 3000), **reset_median(20 if args.quick else 200)}
+    rows = {**build_times(3 if args.quick else 10), **step_vs_render(500 if args.quick else 3000),
+            **reset_median(20 if args.quick else 200)}
     for suite in ("course-train", "course-test"):
         for textures in ("static", "random"):
             rows[f"pi_t success, {suite}, {textures} textures (all layouts; target >= 0.95)"] = \

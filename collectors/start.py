@@ -38,8 +38,12 @@ def child_environment(threads: int):
 
 #: What the fork server imports once (:func:`mp_context`): a node or an evaluation process then
 #: starts in about 0.1 s instead of importing torch, tensordict and torchrl again (5-10 s on 2
-#: busy CPUs). Nothing here renders: each child sets GL up after its fork (see envs.gl).
-PRELOAD = ("torch", "tensordict", "torchrl.collectors", "torchrl.envs", "torchrl.data")
+#: busy CPUs). Nothing here renders: each child sets GL up after its fork (see envs.gl), so
+#: nothing that imports dm_control's renderer is here. ``pandas``: where it is installed,
+#: tensordict imports it on a process's first TensorDictModule output (``TensorDict.from_any``
+#: looks for DataFrames), 0.4-0.5 s per child; the server skips a module that is not installed.
+PRELOAD = ("torch", "tensordict", "torchrl.collectors", "torchrl.envs", "torchrl.data",
+           "torchrl.objectives", "pandas")
 #: How node and evaluation processes start: 'forkserver' (default) or 'spawn'.
 START_METHOD = os.environ.get("MINDAGGER_START_METHOD", "forkserver")
 

@@ -14,8 +14,9 @@ turn when the heading error exceeds ``turn_threshold`` radians, otherwise drive 
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields as dataclass_fields
 
 import numpy as np
 
@@ -62,11 +63,23 @@ class Fields:
     geodesic_ahead: np.ndarray | None = None
 
 
+@functools.lru_cache(maxsize=1024)
 def compute_fields(layout: Layout, lookahead: int = 3, clearance: float = 0.25) -> Fields:
-    """Compute pi_t's and the geodesic expert's direction fields for ``layout``.
+    """pi_t's and the geodesic expert's direction fields for ``layout``, computed once per
+    process (a layout is frozen: every env, evaluation and expert of a process shares them;
+    the arrays are read-only so that no user of one can change another's).
 
     ``*_ahead`` are the aim cells with ``lookahead`` (see :func:`aim_cells`).
     """
+    fields = _compute_fields(layout, lookahead, clearance)
+    for f in dataclass_fields(fields):
+        value = getattr(fields, f.name)
+        if value is not None:
+            value.flags.writeable = False
+    return fields
+
+
+def _compute_fields(layout: Layout, lookahead: int, clearance: float) -> Fields:
     walk = layout.walkable()
     demo = layout.demo
     # pi_t: the shortest safe path to the nearest demonstrated cell, then along the demonstration.

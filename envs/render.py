@@ -1,18 +1,60 @@
 """Off-screen rendering: RGB and depth from one ``mjr_render`` + one ``mjr_readPixels``.
 
 dm_control's ``Physics.render`` renders the scene twice to get RGB and depth; this camera
-renders once and reads both buffers. It uses the physics' own GL and MuJoCo contexts
-(``physics.contexts``), so the backend chosen in :mod:`envs.gl` applies. The contexts are made
-on the first frame, not before: an env that was built but never reset holds no GL state, so a
-process may build one (Gymnasium's vector envs do, to read the spaces) and then fork.
+renders once and reads both buffers, with the backend chosen in :mod:`envs.gl`. The contexts
+are made on the first frame, not before: an env that was built but never reset holds no GL
+state, so a process may build one (Gymnasium's vector envs do, to read the spaces) and then
+fork.
+
+Each physics has a MuJoCo context of its own, made in a GL context that the thread shares with
+its other physics (:func:`physics_contexts`): the first MuJoCo context of a GL context costs
+llvmpipe about 0.22 s on 2 slow cores, each later one about 5 ms, and a process that builds an
+env per evaluation, or a test per case, made hundreds of them.
 """
 
 from __future__ import annotations
+
+import os
+import threading
 
 import mujoco
 import numpy as np
 
 from envs import gl
+
+#: The GL contexts shared by a thread's physics, per (process, offscreen width, height); a
+#: process forked from a parent that rendered keeps its parent's entries, never used nor freed
+#: (they belong to the parent's display: see :mod:`envs.gl`).
+_SHARED = threading.local()
+
+
+def _shared_gl_context(width: int, height: int):
+    from dm_control import _render
+
+    made = getattr(_SHARED, "contexts", None)
+    if made is None:
+        made = _SHARED.contexts = {}
+    key = (os.getpid(), width, height)
+    if key not in made:
+        made[key] = _render.Renderer(max_width=width, max_height=height)
+        made[key].increment_refcount()  # held here: freeing a physics' contexts keeps it
+    return made[key]
+
+
+def physics_contexts(physics):
+    """``physics.contexts`` (dm_control's ``Contexts(gl, mujoco)``), with the MuJoCo context
+    made in this thread's shared GL context of the model's offscreen size instead of a GL
+    context of its own. dm_control frees it with the physics, as its own; the shared GL
+    context outlives it (one reference is held here), until the process exits."""
+    from dm_control.mujoco import engine, wrapper
+
+    with physics._contexts_lock:  # dm_control's own lock and slot (pinned dm-control)
+        if not physics._contexts:
+            size = physics.model.vis.global_
+            shared = _shared_gl_context(int(size.offwidth), int(size.offheight))
+            physics._contexts = engine.Contexts(
+                gl=shared, mujoco=wrapper.MjrContext(physics.model, shared))
+    return physics._contexts
 
 
 class Camera:
@@ -46,19 +88,22 @@ class Camera:
 
     @property
     def _contexts(self):
-        """The physics' GL and MuJoCo contexts, made on first use (see :mod:`envs.gl`)."""
+        """The physics' GL and MuJoCo contexts, made on first use (see :mod:`envs.gl` and
+        :func:`physics_contexts`)."""
         if self._made is None:
             gl.prepare_context()  # raises its own one-line error: not a missing library
             try:
-                self._made = self._physics.contexts
+                self._made = physics_contexts(self._physics)
             except Exception as exc:  # GL/EGL failures surface as many exception types
                 raise gl.rendering_error(exc) from exc
         return self._made
 
     def _draw(self, depth: bool) -> None:
-        mujoco.mjr_render(self._rect, self._scene, self._contexts.mujoco.ptr)
-        mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect,
-                              self._contexts.mujoco.ptr)
+        context = self._contexts.mujoco.ptr
+        # the framebuffer binding belongs to the shared GL context: bind this physics' own
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, context)
+        mujoco.mjr_render(self._rect, self._scene, context)
+        mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, context)
 
     def render(self, depth: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """Return ``(rgb uint8 (H, W, 3), depth float32 (H, W) metres or None)``, top row first."""

@@ -19,6 +19,7 @@ training that must generalise), ``course-test`` (10, never used for training: se
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 from envs.layout import Layout, parse_layout
@@ -73,9 +74,17 @@ def parse_suite(text: str, source: str = "<suite>") -> list[Layout]:
 
 
 def load_suite(name: str) -> list[Layout]:
-    """Load a shipped suite by name (or a suite file by path)."""
+    """Load a shipped suite by name (or a suite file by path): a new list of the (frozen)
+    layouts, parsed once per process and file version (its path, size and modification time:
+    an edited suite file is read again)."""
     path = suite_path(name)
-    return parse_suite(path.read_text(), source=str(path))
+    stat = path.stat()
+    return list(_parsed(str(path.resolve()), str(path), stat.st_size, stat.st_mtime_ns))
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(path: str, source: str, size: int, mtime_ns: int) -> tuple[Layout, ...]:
+    return tuple(parse_suite(Path(path).read_text(), source=source))
 
 
 def format_suite(layouts: list[Layout], header: str = "") -> str:

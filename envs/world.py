@@ -1,6 +1,7 @@
 """The MuJoCo world: one MJCF model (built with dm_control) that holds any layout up to a size.
 
-The model is compiled once. Walls, special floor tiles, apples and the goal block are taken
+The model is compiled once per process and set of options (:func:`build_physics` copies it
+for each world after the first). Walls, special floor tiles, apples and the goal block are taken
 from pre-allocated pools of geoms and moved into place when a layout is loaded; unused geoms
 go to a hidden geom group. Textures are swapped by changing a material's texture id. So a
 reset to a new layout with new textures costs a few milliseconds, not a recompile.
@@ -12,6 +13,8 @@ velocity actuators, so walls are real contacts, and its egocentric camera).
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from dataclasses import dataclass
 
@@ -177,8 +180,18 @@ def add_agent(root: mjcf.RootElement, motion: Motion, fovy: float) -> None:
 def build_physics(capacity: Capacity, wall_textures, floor_textures, image_size,
                   motion: Motion = Motion(), fovy: float = 70.0,
                   targets: bool = False) -> dm_mujoco.Physics:
-    """Compile the MJCF model into a dm_control ``Physics`` (``targets``: with the target
-    objects of :data:`TARGET_KINDS`)."""
+    """A dm_control ``Physics`` of the MJCF model (``targets``: with the target objects of
+    :data:`TARGET_KINDS`), on a copy of the model compiled once per process for these options:
+    a world moves geoms and swaps textures in its own model, so none shares one, and a copy
+    costs ~10 ms where building and compiling costs 0.08-0.4 s."""
+    pristine = _compiled(capacity, tuple(wall_textures), tuple(floor_textures),
+                         tuple(int(v) for v in image_size), motion, float(fovy), bool(targets))
+    return dm_mujoco.Physics.from_model(copy.copy(pristine))
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(capacity, wall_textures, floor_textures, image_size, motion, fovy, targets):
+    """The compiled model, kept unchanged (:func:`build_physics` hands out copies)."""
     root = mjcf.RootElement(model="mindagger_maze")
     root.option.timestep = motion.physics_dt
     root.option.integrator = "implicitfast"
@@ -187,4 +200,4 @@ def build_physics(capacity: Capacity, wall_textures, floor_textures, image_size,
     add_agent(root, motion, fovy)
     if targets:
         add_targets(root)
-    return mjcf.Physics.from_mjcf_model(root)
+    return copy.copy(mjcf.Physics.from_mjcf_model(root).model)

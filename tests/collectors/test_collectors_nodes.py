@@ -175,3 +175,32 @@ def test_the_command_line_starts_the_fork_server_first_and_leaves_the_start_meth
                          timeout=120, env={**os.environ, "MUJOCO_GL": "egl"})
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["False", "True", "False", "None", "spawn"], out.stdout
+
+
+def _modules_a_first_module_output_imports(queue):
+    import sys
+
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    before = set(sys.modules)
+    module = TensorDictModule(torch.nn.Linear(2, 2), in_keys=["x"], out_keys=["y"])
+    module(TensorDict({"x": torch.zeros(3, 2)}, [3]))
+    queue.put(sorted(set(sys.modules) - before))
+
+
+def test_a_node_imports_nothing_on_its_first_module_output():
+    """A forked node's first TensorDictModule output imports no module (tensordict imports
+    pandas there where it is installed): the fork server preloaded it, once for every node."""
+    from collectors.start import mp_context
+
+    ctx = mp_context()
+    queue = ctx.Queue()
+    child = ctx.Process(target=_modules_a_first_module_output_imports, args=(queue,))
+    child.start()
+    try:
+        imported = queue.get(timeout=120)
+    finally:
+        child.join(timeout=30)
+    assert imported == [], (f"each node imports {len(imported)} modules again "
+                            f"({', '.join(imported[:6])}, ...): add them to PRELOAD")

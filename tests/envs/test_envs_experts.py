@@ -39,3 +39,15 @@ def test_steering_turns_towards_the_target():
     assert policy(start, 0.0) == FORWARD            # facing +x, target straight ahead
     assert policy(start, 1.5) == TURN_RIGHT          # facing +y: turn right (clockwise)
     assert policy(start, -1.5) == TURN_LEFT
+
+
+def test_fields_are_computed_once_per_layout_and_cannot_be_changed():
+    import numpy as np
+    import pytest
+
+    fields = compute_fields(ROOM)
+    assert compute_fields(parse_layout("\n".join(ROOM.rows))) is fields  # an equal layout
+    assert compute_fields(ROOM, lookahead=1) is not fields
+    with pytest.raises(ValueError, match="read-only"):
+        fields.demo_target[1, 1] = (0, 0)  # one env would change every other env's expert
+    assert isinstance(fields.geodesic_ahead, np.ndarray)

@@ -118,3 +118,15 @@ def test_courses_have_rooms_doorways_and_goal_at_the_end():
 def test_labmaze_layout_has_goal_and_apples():
     layout = generators.labmaze_layout(1, apples=4)
     assert len(layout.cells("a")) == 4 and len(layout.cells("G")) == 1
+
+
+def test_a_suite_is_parsed_once_per_file_version_and_each_load_is_a_new_list(tmp_path):
+    path = tmp_path / "mine.txt"
+    path.write_text(format_suite([parse_layout(GOOD, name="a")]))
+    first = load_suite(str(path))
+    first.append("not a layout")  # a caller's list is its own
+    again = load_suite(str(path))
+    assert [l.name for l in again] == ["a"] and again[0] is first[0]
+    # an edited file (another size and modification time) is read again
+    path.write_text(format_suite([parse_layout(GOOD, name="b"), parse_layout(GOOD, name="c")]))
+    assert [l.name for l in load_suite(str(path))] == ["b", "c"]

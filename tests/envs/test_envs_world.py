@@ -177,3 +177,58 @@ def test_spawn_anywhere_starts_a_share_of_resets_off_the_demonstration():
             NavConfig(layouts=(layout,), spawn_anywhere=0.5, **spawns_randomly)
     assert NavConfig(layouts=(layout,), world="labmaze", random_spawn=False,
                      spawn_anywhere=0.5).spawn_anywhere == 0.5
+
+
+def _frames(tasks, steps=4):
+    frames = []
+    for k, task in enumerate(tasks):
+        obs = task.reset(layout=k)
+        for step in range(steps):
+            frames.append((obs["pixels"].copy(), obs["depth"].copy()))
+            obs = task.step((step + k) % 4)[0]
+    return frames
+
+
+def test_a_threads_worlds_share_one_gl_context_and_render_what_their_own_would(monkeypatch):
+    import gc
+
+    from envs import render
+
+    def worlds():
+        return [NavTask(NavConfig(image_size=(24, 32), textures=t, suite=s), seed=i)
+                for i, (t, s) in enumerate([("static", "course-train"), ("random", "course-test")])]
+
+    shared = worlds()
+    mine = _frames(shared) + _frames(shared[::-1])  # interleaved: each binds its own buffers
+    gl_contexts = {id(t.maze.physics.contexts.gl) for t in shared}
+    mujoco_contexts = {id(t.maze.physics.contexts.mujoco) for t in shared}
+    assert len(gl_contexts) == 1 and len(mujoco_contexts) == 2
+    with monkeypatch.context() as m:  # dm_control's own: a GL context per physics
+        m.setattr(render, "physics_contexts", lambda physics: physics.contexts)
+        own = worlds()
+        theirs = _frames(own) + _frames(own[::-1])
+        assert len({id(t.maze.physics.contexts.gl) for t in own}) == 2
+    assert all(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+               for a, b in zip(mine, theirs))
+    # a world freed (its MuJoCo context with it) leaves the shared GL context to the others
+    last = shared.pop()
+    del last
+    gc.collect()
+    again = _frames([shared[0]])
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(again, mine[:len(again)]))
+
+
+def test_worlds_of_one_process_compile_once_and_each_moves_its_own_model():
+    from envs import world
+
+    layouts = load_suite("course-test")
+    world._compiled.cache_clear()
+    first, second = (Maze(Capacity.for_layouts(layouts), "static", (16, 32)) for _ in range(2))
+    assert world._compiled.cache_info().misses == 1 and world._compiled.cache_info().hits == 1
+    assert first.physics.model.ptr is not second.physics.model.ptr
+    first.load(layouts[0])
+    second.load(layouts[1])
+    assert not np.array_equal(first.physics.model.body_pos, second.physics.model.body_pos)
+    again = Maze(Capacity.for_layouts(layouts), "static", (16, 32))
+    again.load(layouts[0])
+    assert np.array_equal(again.physics.model.body_pos, first.physics.model.body_pos)
