@@ -7,6 +7,7 @@ layout and texture choice, spawn, rewards, termination, observations and expert 
 from __future__ import annotations
 
 import functools
+import contextlib
 import math
 import warnings
 from dataclasses import dataclass, field, fields
@@ -214,6 +215,7 @@ class NavTask:
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
         self.rng = np.random.default_rng(seed)
         self.layout_id = -1
+        self._sees = True  # False inside unseen(): observations without the view
 
     def fields(self, index: int) -> Fields:
         """pi_t's and the geodesic expert's fields of layout ``index`` (computed once, on first
@@ -303,8 +305,22 @@ class NavTask:
         return glyph == GOAL
 
     # -- observations -----------------------------------------------------------------------
+    @contextlib.contextmanager
+    def unseen(self):
+        """Episodes whose observations hold no view (no ``pixels``, ``depth`` or target view),
+        for driving the experts, which steer from the pose alone, where only their success
+        counts (:func:`expert_success`): nothing is rendered."""
+        previous, self._sees = self._sees, False
+        try:
+            yield self
+        finally:
+            self._sees = previous
+
     def _view(self):
-        """(rgb, depth or None) of the egocentric camera, cropped as configured."""
+        """(rgb, depth or None) of the egocentric camera, cropped as configured; (None, None)
+        inside :meth:`unseen`."""
+        if not self._sees:
+            return None, None
         cfg = self.config
         rgb, depth = self.maze.render(cfg.depth)
         if cfg.crop_bottom:
@@ -317,7 +333,7 @@ class NavTask:
         cfg = self.config
         rgb, depth = self._view()
         position, heading, velocity = self.maze.pose()
-        obs = {"pixels": rgb}
+        obs = {} if rgb is None else {"pixels": rgb}
         if depth is not None:
             obs["depth"] = depth
         distance = geodesic_distance(self.fields(self.layout_id), self.layout, position, CELL)
@@ -343,17 +359,19 @@ class NavTask:
 
 
 def expert_success(task: NavTask, layouts=None) -> float:
-    """Fraction of ``layouts`` (indices; default all) on which ``expert_action`` alone succeeds."""
+    """Fraction of ``layouts`` (indices; default all) on which ``expert_action`` alone succeeds,
+    driven :meth:`~NavTask.unseen` (the expert steers from the pose: nothing is rendered)."""
     indices = range(len(task.layouts)) if layouts is None else list(layouts)
     fixed, wins = task.config.layout, 0
     try:
-        for index in indices:
-            task.config.layout = index
-            obs, done, info = task.reset(), False, {}
-            while not done:
-                obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
-                done = terminated or truncated
-            wins += bool(info["success"])
+        with task.unseen():
+            for index in indices:
+                task.config.layout = index
+                obs, done, info = task.reset(), False, {}
+                while not done:
+                    obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
+                    done = terminated or truncated
+                wins += bool(info["success"])
     finally:
         task.config.layout = fixed
     return wins / len(indices)

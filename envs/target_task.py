@@ -44,7 +44,8 @@ class TargetTask(NavTask):
         self.maze.place_targets([(s.kind, s.object_position(rows), s.heading + math.pi)
                                  for s in self.scene.spots])
         self.maze.place_agent(*self.spot.view_pose(rows))
-        self.target_view = self._view()[0].copy()
+        view = self._view()[0]  # None inside unseen()
+        self.target_view = None if view is None else view.copy()
 
     def _spawn(self, layout, rng):
         """A random floor cell at least 2 cells (by path) from the approach cell (1 in a scene
@@ -65,7 +66,9 @@ class TargetTask(NavTask):
 
     def _observe(self) -> dict:
         obs = super()._observe()
-        obs.update(target=self.target_view.copy(), scene_id=np.int64(self.pairs[self.layout_id][0]),
+        if self.target_view is not None:
+            obs["target"] = self.target_view.copy()
+        obs.update(scene_id=np.int64(self.pairs[self.layout_id][0]),
                    target_kind=np.int64(self.spot.kind))
         return obs
 

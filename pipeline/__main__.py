@@ -136,7 +136,7 @@ def _damaged_store(err: BaseException) -> bool:
 
 def _command(args) -> int:
     overrides = parse_overrides(args.options)
-    _prestart(args, overrides)
+    config = _prestart(args, overrides)
     from pipeline.runs.safety import check_rendering
 
     check_rendering()  # before the options: their checks import the worlds
@@ -159,7 +159,7 @@ def _command(args) -> int:
         command = " ".join(["python -m pipeline study", args.name, *args.options])
         print(f"study page: {main_study(args.name, overrides, command)}", file=sys.stderr)
         return 0
-    run = _open_run(args, overrides)
+    run = _open_run(args, overrides, config)
     print(f"run directory: {run.path}", file=sys.stderr)
     _RESUME["command"] = f"make train RUN={run.path}"
     from pipeline.loops.train import train
@@ -168,24 +168,27 @@ def _command(args) -> int:
     return 0
 
 
-def _prestart(args, overrides: dict) -> None:
+def _prestart(args, overrides: dict):
     """For a ``train`` whose options are good (checked without torch: a bad one exits with its
     line and starts nothing), start the nodes' fork server now, so that it imports torch and
     torchrl on the other core while this process does: a tiny run took 12-14 s from the
-    command to its exit against 18-21 s on 2026-12-25's slow host."""
+    command to its exit against 18-21 s on 2026-12-25's slow host. Returns a new run's config
+    (built once: :func:`_open_run` takes it), None for a resumed run or another command."""
     if args.command != "train":
-        return
+        return None
+    config = None
     if not (args.resume or overrides.get("RUN") or overrides.get("run")):
         try:
-            make_config(args.algo or "mindagger", dict(overrides))
+            config = make_config(args.algo or "mindagger", dict(overrides))
         except ConfigError:
-            return
+            return None  # _open_run builds it again and reports the problem
     from collectors.start import prestart
 
     prestart()
+    return config
 
 
-def _open_run(args, overrides):
+def _open_run(args, overrides, config=None):
     from pipeline.runs.rundir import RunDir
 
     run_dir = _run_arg(overrides)
@@ -197,7 +200,7 @@ def _open_run(args, overrides):
             raise ConfigError(f"RUN={run_dir}: no run there (no config.json) to resume; start a "
                               "new run with log.runs_dir=<folder> log.run_name=<name>")
         return RunDir.resume(run_dir, overrides, algo=args.algo)
-    return RunDir.create(make_config(args.algo or "mindagger", overrides))
+    return RunDir.create(config or make_config(args.algo or "mindagger", overrides))
 
 
 def _run_arg(overrides: dict) -> str:

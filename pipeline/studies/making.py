@@ -107,18 +107,27 @@ def evaluate(path: Path, evaluation, layouts: int = 0, weights_file=None,
     return metrics
 
 
+def run_state(path: Path, evaluations) -> str:
+    """What :func:`make_run` finds in ``path``: ``"done"`` (driven on every one of
+    ``evaluations``), ``"trained"`` (an evaluation left) or ``"to train"`` (new or stopped)."""
+    if all((path / e.file).exists() for e in evaluations):
+        return "done"
+    return "trained" if trained(path) else "to train"
+
+
 def needs_training(path: Path, evaluations) -> bool:
     """Whether :func:`make_run` would train (or resume) the run in ``path``."""
-    return not all((path / e.file).exists() for e in evaluations) and not trained(path)
+    return run_state(path, evaluations) == "to train"
 
 
 def make_run(path: Path, config, evaluations, layouts: int = 0, tag: str = "study") -> dict:
     """Train the run in ``path`` unless it is trained, then drive it on each of
     ``evaluations`` not yet driven; ``{evaluation name: metrics}``, or ``{}`` when a stop was
     asked for during training (the run resumes next time)."""
-    if all((path / e.file).exists() for e in evaluations):
+    state = run_state(path, evaluations)
+    if state == "done":
         print(f"{tag}: {path.name} is done already ({path}), reused", flush=True)
-    elif trained(path):
+    elif state == "trained":
         print(f"{tag}: {path.name} is trained already, evaluating it", flush=True)
     else:
         train(path, config, tag)

@@ -67,6 +67,11 @@ def test_target_view_is_the_render_at_the_approach_pose_facing_the_object():
 def test_the_geodesic_expert_reaches_every_target_of_every_suite_without_a_collision(suite):
     task = task_for(suite, expert="geodesic", collision_ends_episode=True)
     assert task.max_steps == 500  # seed 001: success within 500 steps
+    with task.unseen():  # the expert steers from the pose: nothing to render
+        _expert_reaches_every_target(task)
+
+
+def _expert_reaches_every_target(task):
     for k in range(2):  # two random starts per (scene, target) pair
         for index in range(len(task.layouts)):
             task.config.layout = index

@@ -232,3 +232,27 @@ def test_worlds_of_one_process_compile_once_and_each_moves_its_own_model():
     again = Maze(Capacity.for_layouts(layouts), "static", (16, 32))
     again.load(layouts[0])
     assert np.array_equal(again.physics.model.body_pos, first.physics.model.body_pos)
+
+
+def test_an_unseen_episode_renders_nothing_and_drives_as_a_seen_one(monkeypatch):
+    from envs import render
+
+    def episode(task):
+        task.config.layout = 3
+        obs, done, steps = task.reset(), False, []
+        while not done:
+            obs, _, terminated, truncated, info = task.step(int(obs["expert_action"]))
+            steps.append((tuple(obs["position"]), int(obs["expert_action"])))
+            done = terminated or truncated
+        return steps, info["success"], set(obs)
+
+    seen = episode(NavTask(NavConfig(image_size=(16, 32)), seed=5))
+    task = NavTask(NavConfig(image_size=(16, 32)), seed=5)
+    drawn = []
+    monkeypatch.setattr(render.Camera, "render", lambda self, depth=False: drawn.append(1))
+    with task.unseen():
+        unseen = episode(task)
+    assert not drawn and unseen[0] == seen[0] and unseen[1] == seen[1]
+    assert seen[2] - unseen[2] == {"pixels", "depth"}
+    monkeypatch.undo()
+    assert "pixels" in task.reset()  # the view is back after the block

@@ -211,3 +211,20 @@ def test_nonfinite_batches_stop_the_run_or_are_skipped_and_counted(tmp_path, cap
     assert math.isfinite(metrics["train_loss"][-1])  # the skipped batches are not in the means
     assert _finite(run.checkpoint_path)
     release_lock(run.path)
+
+
+def test_a_new_runs_options_are_resolved_once(tmp_path, monkeypatch, capsys):
+    """The command checks a new run's options before it starts the fork server and opens the
+    run with that same config (building it costs ~0.5 s on a slow host)."""
+    import collectors.start
+    import pipeline.__main__ as cli
+    import pipeline.loops.train
+
+    built = []
+    real = cli.make_config
+    monkeypatch.setattr(cli, "make_config", lambda *a, **k: built.append(a) or real(*a, **k))
+    monkeypatch.setattr(collectors.start, "prestart", lambda: None)
+    monkeypatch.setattr(pipeline.loops.train, "train", lambda run: {"trained": run.path.name})
+    rc = main(["train", "--algo", "dagger", f"runs_dir={tmp_path}", "run_name=once"])
+    assert rc == 0 and len(built) == 1 and (tmp_path / "once" / "config.json").is_file()
+    assert "trained=once" in capsys.readouterr().out
