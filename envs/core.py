@@ -6,8 +6,8 @@ layout and texture choice, spawn, rewards, termination, observations and expert 
 
 from __future__ import annotations
 
-import functools
 import contextlib
+import functools
 import math
 import warnings
 from dataclasses import dataclass, field, fields
@@ -209,7 +209,9 @@ class NavTask:
         if config.layout is not None and not 0 <= config.layout < len(self.layouts):
             raise ValueError(f"layout={config.layout} is out of range; the suite has "
                              f"{len(self.layouts)} layouts (0..{len(self.layouts) - 1})")
-        self._fields: dict[int, Fields] = {}  # per layout, computed on first use
+        # per layout index: the step reads it without hashing the layout (compute_fields
+        # caches per layout across the process's envs)
+        self._fields: dict[int, Fields] = {}
         self.maze = Maze(Capacity.for_layouts(self.layouts), config.textures, config.image_size,
                          config.motion, config.fovy, targets=config.world == "target")
         self.max_steps = max(1, round(config.time_limit / config.motion.control_dt))
