@@ -6,7 +6,9 @@ disturbed). The figure is the learner's step of `ours` on one thread (24x64 fram
 compass, NLL, batch 64, the pipeline's fused Adam), in updates/s: the last row of
 ``benchmarks/bench_losses.py``, 11.7-13.5 on that host against 21.5 on 2026-12-21's. It tracks a
 run's speed only roughly (that run's updates fell 3.7x, this step 1.8x: the world slows too), so
-the check is loose (:data:`TOLERANCE`) and names its override.
+the check is loose (:data:`TOLERANCE`) and names its override. The figure is the host's fastest
+step, not its median: that host ran the step in spells of about 7 and 11.5 updates/s lasting
+seconds, so the median of 1 s read 6.1-10.5 there within minutes, the fastest step of 5 s 11-12.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pipeline.config.errors import ConfigError
 
 #: A host whose step is more than this share slower or faster than the median of the records a
 #: protocol already has is refused for a minute-budgeted run (``host_check=false`` overrides).
-TOLERANCE = 0.25
+TOLERANCE = 0.35
 #: The key of the figure in each part of ``host.json``.
 KEY = "learner_steps_per_s"
 BATCH = 64
@@ -41,9 +43,9 @@ def reference_step():
     return loss, parts.make_optimiser(make_config("mindagger", {}), loss.parameters()), batch
 
 
-def host_speed(seconds: float = 1.0) -> float:
-    """Updates/s of :func:`reference_step` on one thread (from the median step time, after a
-    warm-up: first calls are ~10x slower)."""
+def host_speed(seconds: float = 5.0) -> float:
+    """Updates/s of :func:`reference_step` on one thread, from its fastest step in ``seconds``
+    (at least 5 steps), after a warm-up (first calls are ~10x slower)."""
     import torch
 
     loss, optimiser, batch = reference_step()
@@ -65,7 +67,7 @@ def host_speed(seconds: float = 1.0) -> float:
             times.append(time.perf_counter() - t0)
     finally:
         torch.set_num_threads(threads)
-    return round(1.0 / statistics.median(times), 2)
+    return round(1.0 / min(times), 2)
 
 
 def recorded_speeds(host_files) -> list[float]:

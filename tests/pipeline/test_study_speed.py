@@ -39,6 +39,36 @@ def test_the_host_speed_is_the_learner_step_on_one_thread():
     assert torch.get_num_threads() == threads  # the program's threads are given back
 
 
+class _SpellyLoss:
+    """A step that takes 40 ms, except every fourth: 10 ms (a host slowed in spells)."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def __call__(self, batch):
+        import time
+
+        import torch
+
+        self.calls += 1
+        time.sleep(0.01 if self.calls % 4 == 0 else 0.04)
+        return {"loss_nll": torch.zeros((), requires_grad=True)}
+
+
+class _NoOptimiser:
+    def zero_grad(self, set_to_none=True):
+        pass
+
+    def step(self):
+        pass
+
+
+def test_the_host_speed_is_its_fastest_step_not_a_spell(monkeypatch):
+    monkeypatch.setattr(speed, "reference_step", lambda: (_SpellyLoss(), _NoOptimiser(), None))
+    value = speed.host_speed(seconds=0.5)
+    assert 60 < value <= 100  # the 10-ms steps; their median would read about 25
+
+
 def _stubs(monkeypatch, value):
     """The host's speed set to ``value``; ``make_run`` recording its calls instead of training.
     Returns (calls of host_speed, calls of make_run)."""
