@@ -137,7 +137,8 @@ def check_host(spec: StudySpec, todo, results: Path) -> None:
     for protocol in protocols:
         folder = results / spec.name / protocol
         hosts = [records.read_host(r) for r in sorted(folder.glob("*")) if r.is_dir()]
-        host.check_speed(value, host.recorded_speeds(hosts), f"{spec.name}'s {protocol}")
+        recorded = host.recorded_speeds(hosts, spec.unrecorded_speed)
+        host.check_speed(value, recorded, f"{spec.name}'s {protocol}")
 
 
 def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0) -> None:

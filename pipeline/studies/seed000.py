@@ -99,7 +99,11 @@ STATIC = StudySpec(
                       "runs through each training maze", "§5.1, Figure 5", ("active-dagger",)),
            PaperClaim("no success rate is printed: Figure 5 plots success, distance to the goal "
                       "and decision accuracy per pass on 10 test mazes", "§5.1")),
-    headline="000, MinDagger in the mazes", differences=DIFFERENCES)
+    headline="000, MinDagger in the mazes", differences=DIFFERENCES,
+    # Its records of 2026-12-24 predate recorded speeds; that host's step, read by
+    # benchmarks/bench_losses.py on 2026-12-21 (median of 8 s, 21.5/s), is their figure, so a
+    # slow host (11-12/s) cannot set a new one beside them.
+    unrecorded_speed=21.5)
 
 RANDOM = StudySpec(
     "seed000-random", "The same four with random block types, evaluated on held-out "

@@ -70,10 +70,12 @@ def host_speed(seconds: float = 5.0) -> float:
     return round(1.0 / min(times), 2)
 
 
-def recorded_speeds(host_files) -> list[float]:
-    """The speeds of the training parts of the given ``host.json`` contents."""
-    return [float(p[KEY]) for host in host_files for p in host.get("parts", ())
-            if p.get("what") == "train" and p.get(KEY)]
+def recorded_speeds(host_files, unrecorded: float = 0.0) -> list[float]:
+    """The speeds of the training parts of the given ``host.json`` contents; a part made before
+    speeds were recorded counts as ``unrecorded`` (0: not at all)."""
+    speeds = [float(p.get(KEY) or unrecorded) for host in host_files
+              for p in host.get("parts", ()) if p.get("what") == "train"]
+    return [v for v in speeds if v > 0]
 
 
 def check_speed(speed: float, recorded: list[float], where: str) -> None:

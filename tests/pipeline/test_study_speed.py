@@ -20,7 +20,8 @@ def _recorded(results, value):
     """A record of `ours` made on a host of speed ``value``."""
     record = results / STATIC.name / "ours" / "dagger-seed0"
     record.mkdir(parents=True)
-    part = {"what": "train", "started": "x", "wall_minutes": 1.0, speed.KEY: value}
+    part = {"what": "train", "started": "x", "wall_minutes": 1.0}
+    part.update({speed.KEY: value} if value else {})
     (record / "host.json").write_text(json.dumps({"parts": [part]}))
 
 
@@ -40,7 +41,7 @@ def test_the_host_speed_is_the_learner_step_on_one_thread():
 
 
 class _SpellyLoss:
-    """A step that takes 40 ms, except every fourth: 10 ms (a host slowed in spells)."""
+    """A step that takes 50 ms, except every fourth: 5 ms (a host slowed in spells)."""
 
     def __init__(self):
         self.calls = 0
@@ -51,7 +52,7 @@ class _SpellyLoss:
         import torch
 
         self.calls += 1
-        time.sleep(0.01 if self.calls % 4 == 0 else 0.04)
+        time.sleep(0.005 if self.calls % 4 == 0 else 0.05)
         return {"loss_nll": torch.zeros((), requires_grad=True)}
 
 
@@ -66,7 +67,7 @@ class _NoOptimiser:
 def test_the_host_speed_is_its_fastest_step_not_a_spell(monkeypatch):
     monkeypatch.setattr(speed, "reference_step", lambda: (_SpellyLoss(), _NoOptimiser(), None))
     value = speed.host_speed(seconds=0.5)
-    assert 60 < value <= 100  # the 10-ms steps; their median would read about 25
+    assert 50 < value <= 200  # the 5-ms steps, however late a sleep wakes; the median reads 20
 
 
 def _stubs(monkeypatch, value):
@@ -110,3 +111,17 @@ def test_host_check_is_a_study_option():
     assert runner.study_options({"host_check": "false"}) == {"host_check": False}
     with pytest.raises(ConfigError, match="host_check='maybe'"):
         runner.study_options({"host_check": "maybe"})
+
+
+def test_a_record_without_a_speed_counts_as_the_studys_unrecorded_figure(tmp_path, monkeypatch):
+    import dataclasses
+
+    _recorded(tmp_path / "results", None)  # made before speeds were recorded
+    measured, trained = _stubs(monkeypatch, 11.0)
+    with pytest.raises(ConfigError, match=r"11\.0 updates/s.*21\.5 \(median\)"):
+        _study(tmp_path)  # STATIC's speed-less records were made at 21.5/s
+    assert not trained
+    ignored = dataclasses.replace(STATIC, unrecorded_speed=0.0)
+    runner.run_study(ignored, protocols=("ours",), variants=("mindagger",), seeds=(0,),
+                     extra=dict(MINUTES), results=tmp_path / "results", runs=tmp_path / "runs")
+    assert len(trained) == 1  # no figure for them: this host is the first
