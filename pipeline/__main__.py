@@ -79,7 +79,8 @@ def build_parser(algo: str = "mindagger") -> argparse.ArgumentParser:
                            "docs/results/<NAME>.md", epilog="protocols=, variants=, seeds= "
                            "(default: all of the study's), results=DIR (records and page; "
                            "docs/results), runs=DIR (run directories; runs/studies), layouts=N "
-                           "(each evaluation's first N layouts: quick checks); other key=value "
+                           "(each evaluation's first N layouts: quick checks), host_check=false, "
+                           "curve=false (no minutes curve); other key=value "
                            "options go to every run and are recorded")
     study.add_argument("name", help="the study, e.g. seed000-static (pipeline.studies.catalogue)")
     study.add_argument("options", nargs="*", help="key=value options")

@@ -21,6 +21,7 @@ current run (it resumes next time) and writes the page of what is done.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,7 +55,7 @@ def slot(spec: StudySpec, protocol: str, variant: str, seed: int, results: Path,
 
 def study_options(overrides: dict) -> dict:
     """Take ``make study``'s own keys (``protocols``, ``variants``, ``seeds``, ``results``,
-    ``runs``, ``layouts``, ``host_check``) out of ``overrides``; what is left are training options for every
+    ``runs``, ``layouts``, ``host_check``, ``curve``) out of ``overrides``; what is left are training options for every
     run (they are recorded in each run's config, and a record made without them is refused)."""
     out = {}
     for key in ("protocols", "variants"):
@@ -67,12 +68,15 @@ def study_options(overrides: dict) -> dict:
     for key in ("results", "runs"):
         if key in overrides:
             out[key] = Path(overrides.pop(key))
-    if "host_check" in overrides:
-        value = str(overrides.pop("host_check")).lower()
-        if value not in ("true", "false"):
-            raise ConfigError(f"host_check={value!r}: give true (refuse a host far from the "
-                              "records' speed for a minute budget) or false")
-        out["host_check"] = value == "true"
+    for key, meaning in (("host_check", "refuse a host far from the records' speed for a "
+                                        "minute budget"),
+                         ("curve", "score the curve variants' kept weights: the success-vs-"
+                                   "minutes curve")):
+        if key in overrides:
+            value = str(overrides.pop(key)).lower()
+            if value not in ("true", "false"):
+                raise ConfigError(f"{key}={value!r}: give true ({meaning}) or false")
+            out[key] = value == "true"
     if "layouts" in overrides:
         value = str(overrides.pop("layouts"))
         if not value.isdigit():
@@ -89,12 +93,17 @@ _FIX = ("delete that folder to make it again with these options, or give the opt
 def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=None,
               results: Path = Path("docs/results"), runs: Path = Path("runs/studies"),
               layouts: int = 0, command: str = "", readme: Path | None = None,
-              host_check: bool = True) -> Path:
+              host_check: bool = True, curve: bool = True) -> Path:
     """Train, evaluate and record what ``spec`` lacks among the (protocol, variant, seed)
     asked for (default: all), then write its page (and, with ``readme``, the study's row of
-    that README's results table); returns the page's path."""
+    that README's results table); returns the page's path. ``curve=False``: no variant scores
+    its kept weights (its records hold no ``curve.json``, the page no minutes curve), for a
+    set of records where minutes are not the question (a slower host's)."""
     from pipeline.studies.headline import update_readme
     from pipeline.studies.page import write_page
+
+    if not check_curve(spec, Path(results), curve):
+        spec = dataclasses.replace(spec, curve=())
 
     protocols = tuple(protocols or (p.name for p in spec.protocols))
     variants = tuple(variants or (v.name for v in spec.variants))
@@ -139,6 +148,29 @@ def check_host(spec: StudySpec, todo, results: Path) -> None:
         hosts = [records.read_host(r) for r in sorted(folder.glob("*")) if r.is_dir()]
         recorded = host.recorded_speeds(hosts, spec.unrecorded_speed)
         host.check_speed(value, recorded, f"{spec.name}'s {protocol}")
+
+
+#: The file that marks a study's records as made with ``curve=false``.
+NO_CURVE = "no-curve"
+
+
+def check_curve(spec: StudySpec, results: Path, curve: bool) -> bool:
+    """``curve``, checked against the study's records in ``results``: records made without a
+    curve are complete without it, so every later call there must say ``curve=false`` (else
+    it would train them again), and records with curves take no call without one."""
+    folder = results / spec.name
+    if curve and (folder / NO_CURVE).exists():
+        raise ConfigError(f"the records in {folder} were made with curve=false (no minutes "
+                          "curve): give curve=false, or another results=DIR for records with "
+                          "curves")
+    if not curve:
+        if next(folder.glob("*/*/curve.json"), None) is not None:
+            raise ConfigError(f"the records in {folder} hold minutes curves: drop curve=false, "
+                              "or give another results=DIR for records without them")
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / NO_CURVE).write_text("made with curve=false: no variant's kept weights are "
+                                       "scored (pipeline/studies/runner.py)\n")
+    return curve
 
 
 def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0) -> None:
