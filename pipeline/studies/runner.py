@@ -146,8 +146,8 @@ def check_host(spec: StudySpec, todo, results: Path) -> None:
     for protocol in protocols:
         folder = results / spec.name / protocol
         hosts = [records.read_host(r) for r in sorted(folder.glob("*")) if r.is_dir()]
-        recorded = host.recorded_speeds(hosts, spec.unrecorded_speed)
-        host.check_speed(value, recorded, f"{spec.name}'s {protocol}")
+        floor = spec.unrecorded_speed if host.unrecorded(hosts) else 0.0
+        host.check_speed(value, host.recorded_speeds(hosts), f"{spec.name}'s {protocol}", floor)
 
 
 #: The file that marks a study's records as made with ``curve=false``.

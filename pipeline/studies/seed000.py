@@ -100,9 +100,9 @@ STATIC = StudySpec(
            PaperClaim("no success rate is printed: Figure 5 plots success, distance to the goal "
                       "and decision accuracy per pass on 10 test mazes", "§5.1")),
     headline="000, MinDagger in the mazes", differences=DIFFERENCES,
-    # Its records of 2026-12-24 predate recorded speeds; that host's step, read by
-    # benchmarks/bench_losses.py on 2026-12-21 (median of 8 s, 21.5/s), is their figure, so a
-    # slow host (11-12/s) cannot set a new one beside them.
+    # Its records of 2026-12-24 predate recorded speeds. That host ran these runs 5-7x faster
+    # than 2026-12-25's (11-12/s) and its step was not read; 2026-12-21's host, whose runs were
+    # slower than 2026-12-24's, read 21.5/s (benchmarks/bench_losses.py): their least speed.
     unrecorded_speed=21.5)
 
 RANDOM = StudySpec(

@@ -110,8 +110,9 @@ class StudySpec:
     """What in our worlds differs from the paper's and could explain a difference in the
     results (printed under the paper's claims)."""
     unrecorded_speed: float = 0.0
-    """The host speed (:mod:`pipeline.studies.speed`) of the study's records made before speeds
-    were recorded, which the host check counts as this figure (0: it ignores them)."""
+    """The least host speed (:mod:`pipeline.studies.speed`) of the study's records made before
+    speeds were recorded: while a protocol has only such records, a host more than the
+    tolerance below it is refused (0: any host sets the protocol's figure)."""
 
     def record_files(self, variant: str) -> list[str]:
         """The files a finished record of ``variant`` holds besides its config."""

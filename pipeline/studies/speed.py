@@ -70,26 +70,38 @@ def host_speed(seconds: float = 5.0) -> float:
     return round(1.0 / min(times), 2)
 
 
-def recorded_speeds(host_files, unrecorded: float = 0.0) -> list[float]:
-    """The speeds of the training parts of the given ``host.json`` contents; a part made before
-    speeds were recorded counts as ``unrecorded`` (0: not at all)."""
-    speeds = [float(p.get(KEY) or unrecorded) for host in host_files
-              for p in host.get("parts", ()) if p.get("what") == "train"]
-    return [v for v in speeds if v > 0]
+def recorded_speeds(host_files) -> list[float]:
+    """The speeds of the training parts of the given ``host.json`` contents."""
+    return [float(p[KEY]) for host in host_files for p in host.get("parts", ())
+            if p.get("what") == "train" and p.get(KEY)]
 
 
-def check_speed(speed: float, recorded: list[float], where: str) -> None:
-    """Refuse a host whose speed is outside :data:`TOLERANCE` of the median of ``recorded``
-    (nothing recorded: any host is the first)."""
-    if not recorded:
-        return
-    median = statistics.median(recorded)
-    if abs(speed / median - 1.0) <= TOLERANCE:
-        return
-    raise ConfigError(
-        f"this host runs the learner's step at {speed:.1f} updates/s on one thread, the "
-        f"{len(recorded)} recorded run(s) of {where} at {median:.1f} (median): a minute budget "
-        f"here buys a different run ({speed / median:.0%} of theirs). Run it on a host like "
-        "theirs, give a budget in updates (budget.learner_updates=N budget.minutes=0, a "
-        "different option set), or pass host_check=false to train anyway (the page names a "
-        "run that made few updates slow)")
+def unrecorded(host_files) -> int:
+    """How many training parts of the given ``host.json`` contents hold no speed (made before
+    speeds were recorded)."""
+    return sum(1 for host in host_files for p in host.get("parts", ())
+               if p.get("what") == "train" and not p.get(KEY))
+
+
+_FIXES = ("Run it on a host like theirs, give a budget in updates (budget.learner_updates=N "
+          "budget.minutes=0, a different option set), or pass host_check=false to train anyway "
+          "(the page names a run that made few updates slow)")
+
+
+def check_speed(speed: float, recorded: list[float], where: str, floor: float = 0.0) -> None:
+    """Refuse a host whose speed is outside :data:`TOLERANCE` of the median of ``recorded``;
+    with nothing recorded, one more than :data:`TOLERANCE` below ``floor`` (the least speed of
+    the hosts that made speed-less records; 0: any host is the first)."""
+    if recorded:
+        median = statistics.median(recorded)
+        if abs(speed / median - 1.0) <= TOLERANCE:
+            return
+        raise ConfigError(
+            f"this host runs the learner's step at {speed:.1f} updates/s on one thread, the "
+            f"{len(recorded)} recorded run(s) of {where} at {median:.1f} (median): a minute "
+            f"budget here buys a different run ({speed / median:.0%} of theirs). " + _FIXES)
+    if speed < floor * (1.0 - TOLERANCE):
+        raise ConfigError(
+            f"this host runs the learner's step at {speed:.1f} updates/s on one thread; the "
+            f"runs of {where} were made before speeds were recorded, on hosts of at least "
+            f"{floor:.1f}: a minute budget here buys a smaller run. " + _FIXES)

@@ -113,15 +113,20 @@ def test_host_check_is_a_study_option():
         runner.study_options({"host_check": "maybe"})
 
 
-def test_a_record_without_a_speed_counts_as_the_studys_unrecorded_figure(tmp_path, monkeypatch):
+def test_records_without_a_speed_refuse_a_host_below_the_studys_floor(tmp_path, monkeypatch):
     import dataclasses
 
     _recorded(tmp_path / "results", None)  # made before speeds were recorded
     measured, trained = _stubs(monkeypatch, 11.0)
-    with pytest.raises(ConfigError, match=r"11\.0 updates/s.*21\.5 \(median\)"):
-        _study(tmp_path)  # STATIC's speed-less records were made at 21.5/s
+    with pytest.raises(ConfigError, match=r"11\.0 updates/s.*before speeds were recorded.*at "
+                                          r"least 21\.5.*host_check=false"):
+        _study(tmp_path)  # STATIC's speed-less records were made at 21.5/s or faster
     assert not trained
+    measured, trained = _stubs(monkeypatch, 60.0)
+    _study(tmp_path)  # faster than the floor: not refused
+    assert len(trained) == 1
     ignored = dataclasses.replace(STATIC, unrecorded_speed=0.0)
+    measured, trained = _stubs(monkeypatch, 11.0)
     runner.run_study(ignored, protocols=("ours",), variants=("mindagger",), seeds=(0,),
                      extra=dict(MINUTES), results=tmp_path / "results", runs=tmp_path / "runs")
-    assert len(trained) == 1  # no figure for them: this host is the first
+    assert len(trained) == 1  # no floor: this host is the first
