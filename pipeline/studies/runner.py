@@ -102,9 +102,6 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
     from pipeline.studies.headline import update_readme
     from pipeline.studies.page import write_page
 
-    if not check_curve(spec, Path(results), curve):
-        spec = dataclasses.replace(spec, curve=())
-
     protocols = tuple(protocols or (p.name for p in spec.protocols))
     variants = tuple(variants or (v.name for v in spec.variants))
     seeds = tuple(spec.seeds if seeds is None else seeds)
@@ -118,8 +115,13 @@ def run_study(spec: StudySpec, protocols=None, variants=None, seeds=None, extra=
                 for where in (s.record, s.run):
                     making.check_earlier(where, config, _FIX)
                 todo.append((s, config))
+    check_curve(spec, Path(results), curve)
+    if not curve:
+        spec = dataclasses.replace(spec, curve=())
     if host_check:
         check_host(spec, todo, Path(results))
+    if not curve:  # once everything is checked
+        mark_no_curve(spec, Path(results))
     try:
         for s, config in todo:
             run_slot(spec, s, config, layouts)
@@ -154,8 +156,8 @@ def check_host(spec: StudySpec, todo, results: Path) -> None:
 NO_CURVE = "no-curve"
 
 
-def check_curve(spec: StudySpec, results: Path, curve: bool) -> bool:
-    """``curve``, checked against the study's records in ``results``: records made without a
+def check_curve(spec: StudySpec, results: Path, curve: bool) -> None:
+    """Check ``curve`` against the study's records in ``results``: records made without a
     curve are complete without it, so every later call there must say ``curve=false`` (else
     it would train them again), and records with curves take no call without one."""
     folder = results / spec.name
@@ -163,14 +165,17 @@ def check_curve(spec: StudySpec, results: Path, curve: bool) -> bool:
         raise ConfigError(f"the records in {folder} were made with curve=false (no minutes "
                           "curve): give curve=false, or another results=DIR for records with "
                           "curves")
-    if not curve:
-        if next(folder.glob("*/*/curve.json"), None) is not None:
-            raise ConfigError(f"the records in {folder} hold minutes curves: drop curve=false, "
-                              "or give another results=DIR for records without them")
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / NO_CURVE).write_text("made with curve=false: no variant's kept weights are "
-                                       "scored (pipeline/studies/runner.py)\n")
-    return curve
+    if not curve and next(folder.glob("*/*/curve.json"), None) is not None:
+        raise ConfigError(f"the records in {folder} hold minutes curves: drop curve=false, "
+                          "or give another results=DIR for records without them")
+
+
+def mark_no_curve(spec: StudySpec, results: Path) -> None:
+    """Mark the study's records in ``results`` as made with ``curve=false``."""
+    folder = results / spec.name
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / NO_CURVE).write_text("made with curve=false: no variant's kept weights are "
+                                   "scored (pipeline/studies/runner.py)\n")
 
 
 def run_slot(spec: StudySpec, s: Slot, config, layouts: int = 0) -> None:
