@@ -231,7 +231,10 @@ def _eval(overrides: dict, as_json: bool) -> int:
     path = _video_path(run, video)
     _one_thread()
     records = []  # one small dict per episode, kept whether or not a table was asked for
-    metrics = evaluate_run(run, video_path=path, records=records)
+    from pipeline.runs import stop
+
+    with stop.deferring():  # a stop is taken after a step, never inside a renderer
+        metrics = evaluate_run(run, video_path=path, records=records, on_start=_evaluating(run))
     if table is not None:
         from pipeline.runs.files import replace_rows
 
@@ -241,6 +244,15 @@ def _eval(overrides: dict, as_json: bool) -> int:
     print(json.dumps(json_metrics(metrics), allow_nan=False) if as_json
           else _report(metrics, path))
     return 0
+
+
+def _evaluating(run):
+    """The line ``pipeline eval`` prints on stderr as it starts driving."""
+    def say(spec) -> None:
+        layouts = f"{len(spec.layouts)} layouts" if spec.layouts else "every layout"
+        print(f"evaluating {run.path} on {run.config.world.test_suite} ({layouts}, "
+              f"{spec.episodes} episodes each); Ctrl-C stops it", file=sys.stderr, flush=True)
+    return say
 
 
 def _one_thread() -> None:

@@ -32,6 +32,7 @@ from envs.layout import Layout
 from envs.evaluation import (METRICS, Episode, episode_plan, episode_record,  # noqa: F401
                              json_metrics, summarise, wilson_interval)  # (re-exported)
 from pipeline.reporting.video import write_video
+from pipeline.runs import stop
 from pipeline.eval.weights import load_weights, snapshot_weights  # noqa: F401  (re-exported)
 
 EXPLORATION = {"deterministic": ExplorationType.DETERMINISTIC, "random": ExplorationType.RANDOM}
@@ -172,7 +173,13 @@ class EvalSession:
         with torch.random.fork_rng(devices=[]):  # the caller's RNG state is left as it was
             torch.manual_seed(seed)
             with torch.no_grad(), set_exploration_type(EXPLORATION[self.spec.exploration]):
-                return self.env.rollout(self.spec.max_steps, policy, break_when_any_done=True)
+                return self.env.rollout(self.spec.max_steps, policy, break_when_any_done=True,
+                                        callback=_take_a_stop)
+
+
+def _take_a_stop(*_) -> None:
+    """After each step: a deferred stop (``pipeline eval``'s) ends the evaluation here."""
+    stop.raise_if_asked()
 
 
 def env_actions(env) -> int:

@@ -6,9 +6,11 @@ ends as if its budget were spent, but without the final evaluation — the nodes
 evaluation process are stopped, the dataset or replay committed and a checkpoint written, and
 the run resumes where it stopped. A second SIGINT raises :class:`KeyboardInterrupt` wherever
 the main thread is; the run directory stays resumable all the same (every file is written
-atomically and the dataset commits after each finished agent run). Outside a loop (an
-evaluation, a study's final evaluation) the first signal raises :class:`KeyboardInterrupt` at
-once: there is nothing to save. The command line (:mod:`pipeline.__main__`) installs the
+atomically and the dataset commits after each finished agent run). ``pipeline eval`` defers
+too, and stops after the current step (:meth:`pipeline.eval.session.EvalSession.rollout`), so
+the stop never lands inside a renderer's constructor. Elsewhere outside a loop (a study's final
+evaluation) the first signal raises :class:`KeyboardInterrupt` at once: there is nothing to
+save. The command line (:mod:`pipeline.__main__`) installs the
 handlers with :func:`handling`, prints one line naming the resume command and exits with
 ``128 + signal`` (130 for SIGINT, 143 for SIGTERM).
 
@@ -84,7 +86,23 @@ def exit_with(code: int) -> None:
     if code in (130, 143):
         for s in (signal.SIGINT, signal.SIGTERM):
             signal.signal(s, signal.SIG_IGN)
+        _forget_uncaught_interrupt()
     sys.exit(code)
+
+
+def _forget_uncaught_interrupt() -> None:
+    """CPython (3.11) marks a :class:`KeyboardInterrupt` that leaves code run by ``exec`` of a
+    string (a dataclass's or namedtuple's generated methods, while a module imports) as
+    uncaught, even when a caller catches it, and a ``python -m`` process so marked ends by
+    killing itself with SIGINT (status -2) instead of its ``sys.exit`` code. The interrupt was
+    caught (we are exiting 130 because of it): clear the mark. Best effort: an interpreter
+    without the symbol exits as before."""
+    import ctypes
+
+    try:
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, ValueError, OSError):
+        pass
 
 
 @contextlib.contextmanager

@@ -154,7 +154,9 @@ def test_an_evaluation_stops_at_the_first_ctrl_c_and_writes_nothing(tmp_path):
     table = tmp_path / "episodes.csv"
     process = _command(tmp_path, "pipeline", "eval", f"RUN={run}", "suite=course-test-100",
                        "layouts=100", "episodes=5", "video=false", f"episodes_csv={table}")
-    time.sleep(8.0)  # started and driving (500 episodes to go: minutes)
+    lines = iter(process.stderr.readline, "")  # until its weights are loaded (or it ended)
+    assert any(line.startswith("evaluating ") for line in lines), process.communicate()[1][-3000:]
+    time.sleep(2.0)  # building its env and renderer, or driving
     assert process.poll() is None, process.communicate()[1][-3000:]
     rc, seconds, err = _stopped(process, lambda: os.killpg(process.pid, signal.SIGINT))
     assert rc == 130 and seconds < DEADLINE and "Traceback" not in err, (rc, seconds, err[-3000:])
