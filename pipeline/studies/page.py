@@ -307,6 +307,13 @@ def missing(spec: StudySpec, recs: dict) -> str:
     return ("Not run yet: " + ", ".join(todo) + ".\n") if todo else "Every run is recorded.\n"
 
 
+def _caption(spec: StudySpec) -> str:
+    """What the figures show; the minutes curve only where the study scores kept weights."""
+    minutes = "; success against minutes from the kept weights" if spec.curve else ""
+    return ("In-training success (the in-run evaluations on `course-test`'s courses) against "
+            f"the states in the dataset{minutes}.\n")
+
+
 def write_page(spec: StudySpec, results: Path, command: str = "") -> Path:
     """Write ``<results>/<spec.name>.md`` and its figures from the study's records."""
     results = Path(results)
@@ -321,7 +328,8 @@ def write_page(spec: StudySpec, results: Path, command: str = "") -> Path:
              "evaluations, episodes, curve and host.json). Success counts are pooled episodes "
              "with their 95 % Wilson interval; other figures are the mean over seeds with the "
              "95 % t-interval of the mean. Minutes are wall-clock; CPU-minutes are the host's "
-             "busy CPU time while a run trained, was evaluated and its curve scored.\n",
+             "busy CPU time while a run trained, was evaluated"
+             f"{' and its curve scored' if spec.curve else ''}.\n",
              (f"**Headline:** {line}\n" if line else ""),
              "## The protocols\n", protocol_table(spec)]
     for p in spec.protocols:
@@ -334,9 +342,8 @@ def write_page(spec: StudySpec, results: Path, command: str = "") -> Path:
                   time_to_levels(spec, groups)]
         figures = draw_figures(spec, groups, p.name, folder)
         parts += [f"![{f.stem}]({spec.name}/{f.name})\n" for f in figures]
-        parts.append("In-training success (the in-run evaluations on `course-test`'s courses) "
-                     "against the states in the dataset; success against minutes from the "
-                     "kept weights.\n")
+        if figures:
+            parts.append(_caption(spec))
     parts += ["## What the paper says beside it\n", claims_table(spec, recs),
               differences(spec),
               "## The runs\n", runs_table(spec, recs), slow_notice(spec, recs),

@@ -92,6 +92,19 @@ def test_a_tiny_study_writes_the_runs_own_numbers(tiny_study):
     assert (page_path.parent / "seed000-static" / "ours-states.png").stat().st_size > 1000
 
 
+def test_a_page_without_curves_names_no_minutes_curve(tiny_study, tmp_path):
+    import dataclasses
+    import shutil
+
+    from pipeline.studies.page import write_page
+
+    page_path = tiny_study[0]
+    shutil.copytree(page_path.parent, tmp_path / "results")
+    plain = write_page(dataclasses.replace(STATIC, curve=()), tmp_path / "results").read_text()
+    said = "minutes from the kept weights"
+    assert said in page_path.read_text() and "states in the dataset" in plain
+    assert said not in plain and "curve scored" not in plain
+
 def test_the_curve_scored_in_two_processes_is_the_curve_scored_in_one(tiny_study, tmp_path):
     """Each kept weights file is scored by a process of its own (two at a time): the points
     must be those of scoring them one after the other, in the run's order."""
