@@ -105,6 +105,7 @@ def test_a_page_without_curves_names_no_minutes_curve(tiny_study, tmp_path):
     assert said in page_path.read_text() and "states in the dataset" in plain
     assert said not in plain and "curve scored" not in plain
 
+
 def test_the_curve_scored_in_two_processes_is_the_curve_scored_in_one(tiny_study, tmp_path):
     """Each kept weights file is scored by a process of its own (two at a time): the points
     must be those of scoring them one after the other, in the run's order."""
